@@ -26,10 +26,15 @@ from typing import Any
 
 import numpy as np
 
-from scanplan.errors import GeometryError, MissingDependency, SensorError
+from scanplan.errors import GeometryError, SensorError
 from scanplan.frames import viewpoint_frames
 from scanplan.geometry.nurbs import NurbsSurface, surface_derivatives, surface_normals
 from scanplan.sensor import PLANE_TOL_MM, Sensor, measure
+from scanplan.visibility.rays import barycentric_uv, first_hits, intersector
+
+# evaluation.py still imports these two private names; they go once it imports from scanplan.visibility.rays
+_first_hits = first_hits
+_intersector = intersector
 
 __all__ = [
     "LineMeasurement",
@@ -153,55 +158,6 @@ def laser_rays(sensor: Sensor, pose: np.ndarray, n_rays: int | None = None):
     return pose[:3].copy(), np.cos(w) * frame[:, 2] + np.sin(w) * frame[:, 1], omega
 
 
-def _intersector(part_mesh: Any):
-    """Embree's ray intersector for the mesh; never trimesh's pure-numpy fallback."""
-    try:
-        from trimesh.ray.ray_pyembree import RayMeshIntersector
-    except ImportError:
-        raise MissingDependency("embreex", "all", "Casting laser rays against the part") from None
-    return RayMeshIntersector(part_mesh.mesh)
-
-
-def _first_hits(caster, part_mesh, origins: np.ndarray, directions: np.ndarray):
-    """First hits of rays on the mesh: ray index, triangle index, location and range, for rays that hit.
-
-    Embree finds the triangle (float32); the location is recomputed in float64 on its plane.
-    """
-    tri = caster.intersects_first(origins, directions)
-    hit = np.flatnonzero(tri >= 0)
-    tri = tri[hit]
-    triangles = np.asarray(part_mesh.mesh.triangles)[tri]
-    # exact (float64) ray-plane intersection with the hit triangle, for the location and barycentrics
-    o, d = origins[hit], directions[hit]
-    e1 = triangles[:, 1] - triangles[:, 0]
-    e2 = triangles[:, 2] - triangles[:, 0]
-    normal = np.cross(e1, e2)
-    denom = np.einsum("ij,ij->i", normal, d)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = np.einsum("ij,ij->i", normal, triangles[:, 0] - o) / denom
-    loc = o + t[:, None] * d
-    return hit, tri, loc, t
-
-
-def _barycentric_uv(part_mesh, tri: np.ndarray, loc: np.ndarray) -> np.ndarray:
-    """Parameters of mesh points from their triangle's corner parameters."""
-    triangles = np.asarray(part_mesh.mesh.triangles)[tri]
-    a, b, c = triangles[:, 0], triangles[:, 1], triangles[:, 2]
-    v0, v1, v2 = b - a, c - a, loc - a
-    d00 = np.einsum("ij,ij->i", v0, v0)
-    d01 = np.einsum("ij,ij->i", v0, v1)
-    d11 = np.einsum("ij,ij->i", v1, v1)
-    d20 = np.einsum("ij,ij->i", v2, v0)
-    d21 = np.einsum("ij,ij->i", v2, v1)
-    den = d00 * d11 - d01 * d01
-    with np.errstate(divide="ignore", invalid="ignore"):
-        w1 = (d11 * d20 - d01 * d21) / den
-        w2 = (d00 * d21 - d01 * d20) / den
-    bary = np.clip(np.column_stack([1 - w1 - w2, w1, w2]), 0.0, 1.0)
-    bary /= bary.sum(axis=1, keepdims=True)
-    return np.einsum("ij,ijk->ik", bary, np.asarray(part_mesh.triangle_uv, dtype=float)[tri])
-
-
 def refine_ray_hits(
     surface: NurbsSurface,
     origins: np.ndarray,
@@ -299,7 +255,7 @@ def measure_line(
     by_id = {int(f.id): f for f in faces}
     origin, dirs, omega = laser_rays(sensor, pose, n_rays)
     origins = np.broadcast_to(origin, dirs.shape)
-    ray, tri, loc, t_mesh = _first_hits(_intersector(part_mesh), part_mesh, origins, dirs)
+    ray, tri, loc, t_mesh = first_hits(intersector(part_mesh), part_mesh, origins, dirs)
     fids = np.asarray(part_mesh.face_ids)[tri].astype(int)
     if face_id is not None:
         keep = fids == int(face_id)
@@ -308,7 +264,7 @@ def measure_line(
     if missing:
         raise GeometryError(f"measure_line: the mesh has faces {missing[:5]} that are not among the faces given")
     k = ray.size
-    uv = _barycentric_uv(part_mesh, tri, loc) if k else np.zeros((0, 2))
+    uv = barycentric_uv(part_mesh, tri, loc) if k else np.zeros((0, 2))
     points = loc.copy()
     normals = np.full((k, 3), np.nan)
     exact = np.zeros(k, dtype=bool)
@@ -391,7 +347,7 @@ def best_accuracy(
     which = np.full(m_pts, -1, dtype=int)
     count = np.zeros(m_pts, dtype=int)
     geo = np.full((3, m_pts), np.nan)
-    caster = _intersector(part_mesh) if part_mesh is not None else None
+    caster = intersector(part_mesh) if part_mesh is not None else None
     for start in range(0, m_pts, max(int(chunk), 1)):
         sl = slice(start, min(start + int(chunk), m_pts))
         m = measure(sensor, poses, points[sl], normals[sl], plane_tol_mm=plane_tol_mm)
@@ -402,7 +358,7 @@ def best_accuracy(
             origin = poses[vi, :3]
             rel = points[sl][pj] - origin
             dist = np.linalg.norm(rel, axis=1)
-            ray, _, _, t_hit = _first_hits(caster, part_mesh, origin, rel / dist[:, None])
+            ray, _, _, t_hit = first_hits(caster, part_mesh, origin, rel / dist[:, None])
             first = np.full(vi.size, np.inf)
             first[ray] = t_hit
             blocked = first < dist - occlusion_tol_mm

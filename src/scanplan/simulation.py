@@ -41,6 +41,7 @@ from scanplan.cloud import PointCloud
 from scanplan.errors import PlanningError, ScanplanError, SensorError
 from scanplan.frames import viewpoint_frames
 from scanplan.sensor import Sensor, incidence_angles_deg, math_namespace, ray_geometry, variance_terms
+from scanplan.visibility.rays import barycentric_uv, first_hits, intersector
 
 __all__ = [
     "SimulationOptions",
@@ -246,10 +247,8 @@ class _Refiner:
     """Exact first hits of rays on the faces, from Embree's hits on the tessellation."""
 
     def __init__(self, part_mesh: Any, faces: Sequence[Any]) -> None:
-        from scanplan.accuracy import _intersector
-
         self.mesh = part_mesh
-        self.caster = _intersector(part_mesh)
+        self.caster = intersector(part_mesh)
         self.corners = np.asarray(part_mesh.mesh.faces, dtype=np.int64)
         self.tri_uv = np.asarray(part_mesh.triangle_uv, dtype=float)
         self.tri_face = np.asarray(part_mesh.face_ids, dtype=np.int64)
@@ -268,9 +267,7 @@ class _Refiner:
 
     def cast(self, origins: np.ndarray, dirs: np.ndarray):
         """Embree first hits: ray index, triangle, float64 location on the triangle and range."""
-        from scanplan.accuracy import _first_hits
-
-        return _first_hits(self.caster, self.mesh, origins, dirs)
+        return first_hits(self.caster, self.mesh, origins, dirs)
 
     def _inside_triangle(self, tri: np.ndarray, uv: np.ndarray) -> np.ndarray:
         """Whether parameters lie in their seed triangle's uv corners (hence inside the trims)."""
@@ -284,10 +281,10 @@ class _Refiner:
 
     def refine(self, origins, dirs, ray, tri, loc, t_mesh):
         """Exact hits: face id, uv, range and success per mesh hit."""
-        from scanplan.accuracy import _barycentric_uv, refine_ray_hits
+        from scanplan.accuracy import refine_ray_hits
 
         fid = self.tri_face[tri]
-        uv = _barycentric_uv(self.mesh, tri, loc)
+        uv = barycentric_uv(self.mesh, tri, loc)
         t = t_mesh.copy()
         ok = np.zeros(ray.size, dtype=bool)
         for f in np.unique(fid):
