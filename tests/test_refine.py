@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from geomdl import NURBS
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -37,31 +36,7 @@ from scanplan.geometry.refine import (
     swap_uv,
 )
 
-# ---------------------------------------------------------------------------
-# geomdl reference
-# ---------------------------------------------------------------------------
-
-
-def gd_curve_points(curve: NurbsCurve, t: np.ndarray) -> np.ndarray:
-    g = NURBS.Curve(normalize_kv=False)
-    g.degree = curve.degree
-    pw = np.column_stack([curve.control_points * curve.weights[:, None], curve.weights])
-    g.ctrlptsw = pw.tolist()
-    g.knotvector = curve.knots.tolist()
-    return np.array(g.evaluate_list(np.asarray(t, dtype=float).tolist()))
-
-
-def gd_surface_points(surface: NurbsSurface, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    g = NURBS.Surface(normalize_kv=False)
-    g.degree_u, g.degree_v = surface.degree_u, surface.degree_v
-    n_u, n_v = surface.weights.shape
-    pw = np.concatenate([surface.control_points * surface.weights[..., None], surface.weights[..., None]], axis=2)
-    g.ctrlpts_size_u, g.ctrlpts_size_v = n_u, n_v
-    g.ctrlptsw = pw.reshape(-1, 4).tolist()
-    g.knotvector_u = surface.knots_u.tolist()
-    g.knotvector_v = surface.knots_v.tolist()
-    return np.array(g.evaluate_list(np.column_stack([u, v]).tolist()))
-
+from geomdl_reference import gd_curve_points, gd_surface_points
 
 def random_curve(rng: np.random.Generator, degree: int, interior: list[float], dim: int = 3,
                  rational: bool = True) -> NurbsCurve:
