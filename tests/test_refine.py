@@ -23,7 +23,6 @@ from scanplan.geometry.refine import (
     insert_knot,
     insert_knot_surface,
     make_compatible,
-    multiply_bsplines,
     refine_knots,
     refine_knots_surface,
     refinement_matrix,
@@ -247,21 +246,6 @@ def test_curve_from_polyline():
     np.testing.assert_allclose(gd_curve_points(explicit, [1.5]), [[3, 4, 6]], atol=1e-12)
     with pytest.raises(GeometryError, match="strictly increasing"):
         curve_from_polyline(pts[[0, 1, 3]], parameters=[0.0, 1.0, 1.0])
-
-
-def test_multiply_bsplines_is_the_pointwise_product(rng):
-    knots = np.array([0, 0, 0, 0.3, 0.6, 0.6, 1, 1, 1.0])
-    n = knots.size - 3
-    a = rng.normal(size=(n, 3))
-    b = rng.uniform(0.5, 2.0, n)
-    q, kq, c = multiply_bsplines(2, knots, a, b)
-    assert q == 4
-    fa = gd_curve_points(NurbsCurve(2, knots, a, np.ones(n)), T)
-    fb = gd_curve_points(NurbsCurve(2, knots, np.column_stack([b, b]), np.ones(n)), T)[:, 0]
-    fc = gd_curve_points(NurbsCurve(q, kq, c, np.ones(c.shape[0])), T)
-    assert np.abs(fc - fa * fb[:, None]).max() < 1e-12
-    # continuity kept: simple knot 0.3 (C1 factors) -> multiplicity 3 in degree 4
-    assert np.count_nonzero(kq == 0.3) == 3 and np.count_nonzero(kq == 0.6) == 4
 
 
 @settings(max_examples=40, deadline=None)

@@ -53,7 +53,8 @@ import numpy as np
 
 from scanplan.errors import GeometryError
 from scanplan.geometry.nurbs import NurbsCurve, NurbsSurface
-from scanplan.geometry.refine import make_compatible, multiply_bsplines, swap_uv
+from scanplan.geometry.bspline_kernels import multiply_bsplines
+from scanplan.geometry.refine import make_compatible, swap_uv
 
 __all__ = [
     "arc_segment_count", "angle_to_nurbs_parameter", "nurbs_parameter_to_angle", "line_segment",
@@ -489,7 +490,7 @@ def ruled_surface(curve_a: NurbsCurve, curve_b: NurbsCurve) -> NurbsSurface:
     proportional weight functions (polynomial curves, equal rational structure) the
     surface is degree 1 in v on those control points.  Otherwise its exact
     denominator is ``w_A(u) w_B(u)``: the rows are ``A^w w_B`` and ``B^w w_A``
-    (:func:`~scanplan.geometry.refine.multiply_bsplines`), degree ``2 p`` in u.
+    (:func:`~scanplan.geometry.bspline_kernels.multiply_bsplines`), degree ``2 p`` in u.
 
     Parameters
     ----------
