@@ -65,7 +65,8 @@ def part_lines(count: int, rng: np.random.Generator) -> list[tuple[np.ndarray, n
     """Target lines across faces of bundled parts, on the exact surfaces."""
     try:
         import scanplan
-        from scanplan.geometry.nurbs import closest_point_on_surface, surface_derivatives, surface_normals
+        from scanplan.geometry.nurbs import surface_derivatives, surface_normals
+        from scanplan.geometry.projection import closest_point_on_surface
     except ImportError as exc:
         print(f"part faces skipped: {exc}")
         return []

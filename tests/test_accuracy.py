@@ -187,7 +187,8 @@ def hood():
 
 def test_a_line_on_a_real_freeform_face_lies_on_its_nurbs(nrcc, hood):
     from scanplan.frames import frame_from_axes
-    from scanplan.geometry.nurbs import closest_point_on_surface, surface_derivatives, surface_normals
+    from scanplan.geometry.nurbs import surface_derivatives, surface_normals
+    from scanplan.geometry.projection import closest_point_on_surface
 
     part, pm = hood
     face = max(part.faces, key=lambda f: f.area_mm2)

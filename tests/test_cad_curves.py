@@ -26,12 +26,13 @@ from scanplan.cad.curves import (
     decode_direction,
     decode_iges_curve,
     decode_point,
-    join_curves,
 )
+from scanplan.cad.parametrization import join_curves
 from scanplan.cad.sections import DirectoryEntry, GlobalSection, IgesFile, IgesWarning, read_iges
 from scanplan.cad.transforms import apply_to_vectors, apply_transform, entity_transform
 from scanplan.errors import IgesError
-from scanplan.geometry.nurbs import NurbsCurve, closest_point_on_curve, curve_points
+from scanplan.geometry.nurbs import NurbsCurve, curve_points
+from scanplan.geometry.projection import closest_point_on_curve
 
 DATA = "/work/shared/data/iges"
 FILES = sorted(glob.glob(os.path.join(DATA, "**", "*.ig*s"), recursive=True))

@@ -28,7 +28,8 @@ from scanplan.cad.curves import decode_curve
 from scanplan.cad.sections import DirectoryEntry, GlobalSection, IgesFile, IgesWarning, read_iges
 from scanplan.cad.surfaces import SURFACE_TYPES, SurfaceNotSupported, decode_surface
 from scanplan.errors import GeometryError, IgesError
-from scanplan.geometry.nurbs import closest_point_on_curve, curve_points, surface_points
+from scanplan.geometry.nurbs import curve_points, surface_points
+from scanplan.geometry.projection import closest_point_on_curve
 
 DATA = "/work/shared/data/iges"
 FILES = sorted(glob.glob(os.path.join(DATA, "**", "*.ig*s"), recursive=True))

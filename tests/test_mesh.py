@@ -17,7 +17,8 @@ from geomdl import BSpline
 
 from scanplan.errors import GeometryError
 from scanplan.geometry import conversion
-from scanplan.geometry.nurbs import NurbsSurface, closest_point_on_surface, surface_normals, surface_points
+from scanplan.geometry.nurbs import NurbsSurface, surface_normals, surface_points
+from scanplan.geometry.projection import closest_point_on_surface
 from scanplan.geometry.trim import TrimmedDomain
 from scanplan.mesh import FaceMesh, PartMesh, tessellate_face, tessellate_faces
 

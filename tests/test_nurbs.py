@@ -17,8 +17,6 @@ from scanplan.geometry.nurbs import (
     NurbsCurve,
     NurbsSurface,
     basis_function_derivatives,
-    closest_point_on_curve,
-    closest_point_on_surface,
     curve_derivatives,
     curve_points,
     find_span,
@@ -27,6 +25,7 @@ from scanplan.geometry.nurbs import (
     surface_normals,
     surface_points,
 )
+from scanplan.geometry.projection import closest_point_on_curve, closest_point_on_surface
 
 S2 = np.sqrt(0.5)
 

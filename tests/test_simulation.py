@@ -20,7 +20,8 @@ from scanplan.accuracy import laser_rays
 from scanplan.cloud import PointCloud, read_cloud, write_cloud
 from scanplan.errors import PlanningError, ScanplanError
 from scanplan.frames import rotation_zyz, viewpoint_frames
-from scanplan.geometry.nurbs import NurbsSurface, closest_point_on_surface, surface_points
+from scanplan.geometry.nurbs import NurbsSurface, surface_points
+from scanplan.geometry.projection import closest_point_on_surface
 from scanplan.geometry.trim import TrimmedDomain
 from scanplan.sensor import load_sensor
 from scanplan.simulation import (

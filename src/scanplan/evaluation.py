@@ -9,7 +9,7 @@ trimmed faces. For one face it is found in three steps:
    ``k`` samples nearest to ``P`` name the candidate faces and give each its
    start parameters.
 2. *Projection.* Newton's method on the untrimmed surface
-   (:func:`scanplan.geometry.nurbs.closest_point_on_surface`, The NURBS Book
+   (:func:`scanplan.geometry.projection.closest_point_on_surface`, The NURBS Book
    section 6.1, eq. 6.6-6.8) gives the foot point ``S(u*, v*)``.
 3. *Trims.* When ``(u*, v*)`` lies inside the face's trimmed domain and no
    point of the face's boundary is nearer, the foot point is the answer.
@@ -360,7 +360,8 @@ def project_points(index: ModelIndex, points: np.ndarray, k: int = 8) -> Project
     -------
     Projection
     """
-    from scanplan.geometry.nurbs import closest_point_on_surface, surface_normals
+    from scanplan.geometry.nurbs import surface_normals
+    from scanplan.geometry.projection import closest_point_on_surface
 
     pts = np.asarray(points, dtype=float)
     if pts.ndim != 2 or pts.shape[1] != 3 or not np.all(np.isfinite(pts)):

@@ -1,0 +1,403 @@
+"""Closest points on NURBS curves and surfaces (The NURBS Book, section 6.1).
+
+A safeguarded Newton iteration on the distance function: Gauss-Newton steps where
+the Hessian is not positive definite, Armijo backtracking, projection onto the
+parameter box, and explicit crossing of creases (C0 knot lines).  Without start
+parameters every query point starts from its three nearest samples of a dense
+sampling and keeps the best result.  Evaluation comes from
+:mod:`scanplan.geometry.nurbs`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from scanplan.errors import GeometryError
+from scanplan.geometry.nurbs import (
+    NurbsCurve,
+    NurbsSurface,
+    _curve_ders,
+    _surface_ders,
+    curve_points,
+    surface_grid_derivatives,
+)
+
+__all__ = ["closest_point_on_surface", "closest_point_on_curve"]
+
+_SEEDS = 3  # best grid samples each projection starts from
+
+
+def _query_points(points: np.ndarray, dim: int, what: str) -> np.ndarray:
+    pts = np.asarray(points, dtype=float)
+    if pts.ndim == 1 and pts.size == dim:
+        pts = pts[None]
+    if pts.ndim != 2 or pts.shape[1] != dim or not np.all(np.isfinite(pts)):
+        raise GeometryError(f"{what}: expected finite points of shape (m, {dim}), got {pts.shape}")
+    return pts
+
+
+def _solver_options(tol: float, max_iter: int, what: str) -> tuple[float, int]:
+    if not (np.isfinite(tol) and 0.0 < tol < 1.0) or int(max_iter) != max_iter or max_iter < 1:
+        raise GeometryError(
+            f"{what}: expected 0 < tol < 1 and an integer max_iter >= 1, got {tol}, {max_iter}"
+        )
+    return float(tol), int(max_iter)
+
+
+def _box(
+    domain: tuple[float, ...], bounds: tuple[float, ...] | None, what: str
+) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper parameter corners: ``bounds`` intersected with ``domain``."""
+    dom = np.asarray(domain, dtype=float).reshape(-1, 2)
+    if bounds is None:
+        return dom[:, 0].copy(), dom[:, 1].copy()
+    box = np.asarray(bounds, dtype=float)
+    if box.shape != (dom.size,) or not np.all(np.isfinite(box)):
+        raise GeometryError(f"{what}: expected {dom.size} finite bounds {tuple(domain)}-like, got {bounds}")
+    box = box.reshape(-1, 2)
+    lo, hi = np.maximum(box[:, 0], dom[:, 0]), np.minimum(box[:, 1], dom[:, 1])
+    if np.any(lo > hi):
+        raise GeometryError(f"{what}: bounds {tuple(bounds)} do not meet the domain {tuple(domain)}")
+    return lo, hi
+
+
+def _newton_step(hess: np.ndarray, gauss: np.ndarray, g: np.ndarray, fixed: np.ndarray) -> np.ndarray:
+    """Step ``-H^-1 g`` on the free variables (d = 1 or 2, closed form).
+
+    ``hess`` and ``gauss`` (m, d, d) are the full and the Gauss-Newton matrices,
+    ``g`` (m, d) the gradient and ``fixed`` (m, d) the variables held on a bound.
+    Where the full matrix is not positive definite (far from the surface, on the
+    concave side) the Gauss-Newton matrix is used instead; a small shift keeps it
+    invertible on degenerate edges.
+    """
+    trace = np.trace(gauss, axis1=1, axis2=2) + np.finfo(float).tiny
+    free = ~fixed
+    g = np.where(free, g, 0.0)
+    if hess.shape[1] == 1:
+        a = hess[:, 0, 0]
+        a = np.where(a > 1e-8 * trace, a, gauss[:, 0, 0] + 1e-6 * trace)
+        return -g / a[:, None]
+
+    def pick(mat: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        a = np.where(free[:, 0], mat[:, 0, 0], trace)
+        b = np.where(free[:, 0] & free[:, 1], mat[:, 0, 1], 0.0)
+        c = np.where(free[:, 1], mat[:, 1, 1], trace)
+        return a, b, c
+
+    a, b, c = pick(hess)
+    lam = 0.5 * (a + c) - np.hypot(0.5 * (a - c), b)  # smallest eigenvalue
+    ga, gb, gc = pick(gauss)
+    indefinite = lam <= 1e-8 * trace
+    a = np.where(indefinite, ga + 1e-6 * trace, a)
+    b = np.where(indefinite, gb, b)
+    c = np.where(indefinite, gc + 1e-6 * trace, c)
+    det = a * c - b * b
+    return -np.stack([c * g[:, 0] - b * g[:, 1], a * g[:, 1] - b * g[:, 0]], axis=1) / det[:, None]
+
+
+def _newton_project(evaluate, pts, x, lo, hi, tol, max_iter, size):
+    """Projected, damped Newton iteration for ``min |F(x) - P|^2 / 2`` on boxes (eq. 6.6-6.8).
+
+    ``evaluate(x, 2)`` gives ``(F (m, dim), F' (m, d, dim), F'' (m, d, d, dim))`` and
+    ``evaluate(x, 0)`` gives ``F``; ``lo`` and ``hi`` (m, d) are one box per point.
+    Where the full Hessian is not positive definite the Gauss-Newton matrix takes
+    its place, variables held on a bound by the gradient are frozen, and every step
+    is backtracked until it satisfies the Armijo condition.  Stops on the zero-cosine
+    test (|F'.r| <= tol |F'| |r|), on a coincident point (|r| <= tol size), on a
+    Newton step shorter than ``tol size`` in model space, or when no step decreases.
+    """
+    x = np.clip(x, lo, hi)
+    todo = np.arange(x.shape[0])
+    for _ in range(max_iter):
+        if todo.size == 0:
+            break
+        xi, target, low, high = x[todo], pts[todo], lo[todo], hi[todo]
+        val, jac, hes = evaluate(xi, 2)
+        r = val - target
+        g = np.einsum("mid,md->mi", jac, r)
+        gauss = np.einsum("mid,mjd->mij", jac, jac)
+        hess = gauss + np.einsum("mijd,md->mij", hes, r)
+        fixed = ((xi <= low) & (g > 0)) | ((xi >= high) & (g < 0))
+        r_len = np.linalg.norm(r, axis=1)
+        cosine = np.abs(g) / (np.linalg.norm(jac, axis=2) * r_len[:, None] + np.finfo(float).tiny)
+        done = (r_len <= tol * size) | np.all((cosine <= tol) | fixed, axis=1)
+        step = _newton_step(hess, gauss, g, fixed)
+        over = np.abs(step) > high - low  # shorten to at most the box, keeping the direction
+        step *= np.min(np.where(over, (high - low) / np.where(over, np.abs(step), 1.0), 1.0), axis=1)[:, None]
+        f0 = 0.5 * r_len**2
+        # values below the rounding error of f are no evidence against a step
+        magnitude = np.linalg.norm(val, axis=1) + np.linalg.norm(target, axis=1)
+        slack = 8.0 * np.finfo(float).eps * r_len * magnitude
+        new = xi.copy()
+        rows = np.flatnonzero(~done)
+        alpha = 1.0
+        for _halving in range(30):
+            if rows.size == 0:
+                break
+            cand = np.clip(xi[rows] + alpha * step[rows], low[rows], high[rows])
+            fc = 0.5 * np.sum((evaluate(cand, 0) - target[rows]) ** 2, axis=1)
+            decrease = np.minimum(np.sum(g[rows] * (cand - xi[rows]), axis=1), 0.0)
+            ok = fc <= f0[rows] + 1e-4 * decrease + slack[rows]
+            new[rows[ok]] = cand[ok]
+            rows = rows[~ok]
+            alpha *= 0.5
+        done[rows] = True  # no decrease along the Newton direction
+        done |= np.linalg.norm(np.einsum("mid,mi->md", jac, step), axis=1) <= tol * size
+        x[todo] = new
+        todo = todo[~done]
+    return x
+
+
+def _c0_edges(knots: np.ndarray, degree: int, lo: float, hi: float) -> np.ndarray:
+    """``[lo, creases..., hi]``: knots of multiplicity >= degree (C0 or worse) inside (lo, hi)."""
+    values, counts = np.unique(knots, return_counts=True)
+    return np.r_[lo, values[(counts >= degree) & (values > lo) & (values < hi)], hi]
+
+
+def _project_cells(evaluate, pts, seeds, edges, tol, max_iter, size):
+    """Newton projection cell by cell, the cells being split by C0 knot lines (creases).
+
+    Inside a cell the surface (curve) is smooth, so a crease is handled as a bound of
+    the box; a cell's upper bound sits one ulp below its crease, which makes the
+    evaluation there use the left-hand knot span.  A point held on a crease by its
+    gradient moves on into the neighbouring cell when the slope there also points
+    downhill into it, and its Newton iteration continues in that cell.
+
+    ``edges`` is one array per parameter from :func:`_c0_edges`; returns (m, d).
+    """
+    x = seeds.copy()
+    found = [np.searchsorted(e, x[:, a], side="right") - 1 for a, e in enumerate(edges)]
+    cell = np.stack([np.clip(f, 0, e.size - 2) for f, e in zip(found, edges)], 1)
+
+    def box(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        low = np.stack([e[c[:, a]] for a, e in enumerate(edges)], 1)
+        top = np.stack([e[c[:, a] + 1] for a, e in enumerate(edges)], 1)
+        last = np.stack([c[:, a] == e.size - 2 for a, e in enumerate(edges)], 1)
+        return low, np.where(last, top, np.nextafter(top, -np.inf))
+
+    active = np.arange(x.shape[0])
+    for _ in range(2 + 2 * sum(e.size - 2 for e in edges)):
+        low, high = box(cell[active])
+        x[active] = _newton_project(evaluate, pts[active], x[active], low, high, tol, max_iter, size)
+        xa, moves = x[active], np.zeros(active.size, dtype=bool)
+        for a, e in enumerate(edges):
+            if e.size == 2:
+                continue
+            val, jac, _ = evaluate(xa, 2)
+            g = np.einsum("md,md->m", jac[:, a], val - pts[active])
+            c = cell[active, a]
+            down = (xa[:, a] <= low[:, a]) & (c > 0) & (g > 0)
+            up = (xa[:, a] >= high[:, a]) & (c < e.size - 2) & (g < 0)
+            other = xa.copy()
+            other[down, a] = np.nextafter(e[c[down]], -np.inf)
+            other[up, a] = e[c[up] + 1]
+            val_o, jac_o, _ = evaluate(other, 2)
+            g_o = np.einsum("md,md->m", jac_o[:, a], val_o - pts[active])
+            go = (down & (g_o > 0)) | (up & (g_o < 0))
+            cell[active[go], a] += np.where(up[go], 1, -1)
+            x[active[go], a] = other[go, a]
+            moves |= go
+        active = active[moves]
+        if active.size == 0:
+            break
+    return x
+
+
+def _finish(values: np.ndarray, pts: np.ndarray, params: np.ndarray, m: int, k: int):
+    """Keep, per query point, the best of its ``k`` projected seeds."""
+    dist = np.linalg.norm(values - pts, axis=1).reshape(m, k)
+    best = np.argmin(dist, axis=1)
+    pick = np.arange(m) * k + best
+    return params[pick], values[pick], dist[np.arange(m), best]
+
+
+def _start_lines(knots: np.ndarray, lo: float, hi: float, count: int) -> np.ndarray:
+    """``count`` even parameters on ``[lo, hi]`` plus the knots inside (where kinks can be)."""
+    inner = knots[(knots > lo) & (knots < hi)]
+    return np.unique(np.r_[np.linspace(lo, hi, count), inner])
+
+
+def _even_lines(params: np.ndarray, chords: np.ndarray, count: int) -> np.ndarray:
+    """Re-space sample parameters so that consecutive samples lie about equally far apart.
+
+    ``chords`` (len(params) - 1,) are model-space distances between consecutive samples;
+    each interval is split into ``ceil(chord / spacing)`` pieces with ``spacing`` the
+    total length over ``count``, which evens out a non-uniform parametrization.
+    """
+    if not np.all(np.isfinite(chords)):
+        raise GeometryError("closest point: the geometry overflows (non-finite sample points)")
+    spacing = max(float(chords.sum()) / count, np.finfo(float).tiny)
+    pieces = np.clip(np.ceil(chords / spacing), 1, 64).astype(int)
+    start = np.repeat(params[:-1], pieces)
+    width = np.repeat(np.diff(params) / pieces, pieces)
+    offset = np.arange(pieces.sum()) - np.repeat(np.cumsum(pieces) - pieces, pieces)
+    return np.append(start + offset * width, params[-1])
+
+
+def closest_point_on_surface(
+    surface: NurbsSurface,
+    points: np.ndarray,
+    uv0: np.ndarray | None = None,
+    *,
+    bounds: tuple[float, float, float, float] | None = None,
+    tol: float = 1e-10,
+    max_iter: int = 50,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Closest points on a surface by Newton iteration (The NURBS Book, section 6.1).
+
+    Minimizes ``|S(u, v) - P|^2 / 2`` over the parameter box: Newton's method on
+    ``f = S_u . r = 0``, ``g = S_v . r = 0`` with ``r = S - P`` (eq. 6.6-6.8), made
+    robust far from the solution by Gauss-Newton steps where the Hessian is not
+    positive definite, Armijo backtracking and projection onto the box.  Creases
+    (C0 knot lines) split the box into cells that are crossed explicitly, so a
+    closest point on a crease is found exactly.
+
+    Parameters
+    ----------
+    surface : NurbsSurface
+    points : (m, 3) float, mm
+        Query points.
+    uv0 : (m, 2) float, optional
+        Start parameters.  Without them each point starts from its three nearest
+        samples of a grid over the box and keeps the best result.
+    bounds : (u0, u1, v0, v1), optional
+        Parameter box to stay in (intersected with ``surface.domain``).
+    tol : float
+        Relative tolerance: cosine between residual and tangents, and step length
+        over the size of the control net.
+    max_iter : int
+        Newton iterations at most.
+
+    Returns
+    -------
+    uv : (m, 2) float
+    xyz : (m, 3) float, mm
+        ``S(uv)``.
+    dist : (m,) float, mm
+        ``|xyz - points|``.
+    """
+    pts = _query_points(points, 3, "closest_point_on_surface")
+    tol, max_iter = _solver_options(tol, max_iter, "closest_point_on_surface")
+    lo, hi = _box(surface.domain, bounds, "closest_point_on_surface")
+    m = pts.shape[0]
+    if uv0 is not None:
+        seeds = np.asarray(uv0, dtype=float)
+        if seeds.shape != (m, 2) or not np.all(np.isfinite(seeds)):
+            raise GeometryError(
+                f"closest_point_on_surface: expected finite uv0 of shape {(m, 2)}, got {seeds.shape}"
+            )
+        k = 1
+    else:
+        from scipy.spatial import cKDTree
+
+        n_u, n_v = surface.weights.shape
+        count_u, count_v = int(np.clip(16 * n_u, 33, 257)), int(np.clip(16 * n_v, 33, 257))
+        gu = _start_lines(surface.knots_u, lo[0], hi[0], 33)
+        gv = _start_lines(surface.knots_v, lo[1], hi[1], 33)
+        coarse = surface_grid_derivatives(surface, gu, gv, 0)[:, :, 0, 0]
+        gu = _even_lines(gu, np.linalg.norm(np.diff(coarse, axis=0), axis=2).max(axis=1), count_u)
+        gv = _even_lines(gv, np.linalg.norm(np.diff(coarse, axis=1), axis=2).max(axis=0), count_v)
+        samples = surface_grid_derivatives(surface, gu, gv, 0)[:, :, 0, 0].reshape(-1, 3)
+        if not np.all(np.isfinite(samples)):
+            raise GeometryError("closest_point_on_surface: the surface overflows (non-finite sample points)")
+        k = min(_SEEDS, samples.shape[0])
+        _, near = cKDTree(samples).query(pts, k=k)
+        near = np.asarray(near).reshape(m, k)
+        if np.any(near >= samples.shape[0]):
+            raise GeometryError("closest_point_on_surface: distances overflow (coordinates too large)")
+        seeds = np.stack([gu[near // gv.size], gv[near % gv.size]], axis=-1).reshape(-1, 2)
+
+    def evaluate(uv: np.ndarray, order: int):
+        d = _surface_ders(surface, uv[:, 0], uv[:, 1], order)
+        if order == 0:
+            return d[:, 0, 0]
+        jac = np.stack([d[:, 1, 0], d[:, 0, 1]], axis=1)
+        hes = np.stack([np.stack([d[:, 2, 0], d[:, 1, 1]], 1), np.stack([d[:, 1, 1], d[:, 0, 2]], 1)], 1)
+        return d[:, 0, 0], jac, hes
+
+    ctrl = surface.control_points.reshape(-1, 3)
+    size = float(np.linalg.norm(ctrl.max(axis=0) - ctrl.min(axis=0))) or 1.0
+    rep = np.repeat(pts, k, axis=0)
+    edges = [
+        _c0_edges(surface.knots_u, surface.degree_u, lo[0], hi[0]),
+        _c0_edges(surface.knots_v, surface.degree_v, lo[1], hi[1]),
+    ]
+    uv = _project_cells(evaluate, rep, seeds.reshape(-1, 2), edges, tol, max_iter, size)
+    return _finish(evaluate(uv, 0), rep, uv, m, k)
+
+
+def closest_point_on_curve(
+    curve: NurbsCurve,
+    points: np.ndarray,
+    t0: np.ndarray | None = None,
+    *,
+    bounds: tuple[float, float] | None = None,
+    tol: float = 1e-10,
+    max_iter: int = 50,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Closest points on a curve by Newton iteration (The NURBS Book, section 6.1, eq. 6.3-6.4).
+
+    Newton's method on ``f(t) = C'(t) . (C(t) - P) = 0`` with the same safeguards as
+    :func:`closest_point_on_surface`.
+
+    Parameters
+    ----------
+    curve : NurbsCurve
+    points : (m, dim) float
+        Query points, in the curve's space.
+    t0 : (m,) float, optional
+        Start parameters; without them the three nearest of a dense sampling.
+    bounds : (t0, t1), optional
+        Parameter interval to stay in (intersected with ``curve.domain``).
+    tol : float
+        Relative tolerance, as in :func:`closest_point_on_surface`.
+    max_iter : int
+        Newton iterations at most.
+
+    Returns
+    -------
+    t : (m,) float
+    xyz : (m, dim) float
+        ``C(t)``.
+    dist : (m,) float
+        ``|xyz - points|``.
+    """
+    pts = _query_points(points, curve.dim, "closest_point_on_curve")
+    tol, max_iter = _solver_options(tol, max_iter, "closest_point_on_curve")
+    lo, hi = _box(curve.domain, bounds, "closest_point_on_curve")
+    m = pts.shape[0]
+    if t0 is not None:
+        seeds = np.atleast_1d(np.asarray(t0, dtype=float))
+        if seeds.shape != (m,) or not np.all(np.isfinite(seeds)):
+            raise GeometryError(
+                f"closest_point_on_curve: expected finite t0 of shape {(m,)}, got {seeds.shape}"
+            )
+        k = 1
+    else:
+        from scipy.spatial import cKDTree
+
+        grid = _start_lines(curve.knots, lo[0], hi[0], 129)
+        chords = np.linalg.norm(np.diff(curve_points(curve, grid), axis=0), axis=1)
+        grid = _even_lines(grid, chords, int(np.clip(32 * curve.weights.size, 129, 4001)))
+        k = _SEEDS
+        samples = curve_points(curve, grid)
+        if not np.all(np.isfinite(samples)):
+            raise GeometryError("closest_point_on_curve: the curve overflows (non-finite sample points)")
+        _, near = cKDTree(samples).query(pts, k=k)
+        near = np.asarray(near).reshape(-1)
+        if np.any(near >= samples.shape[0]):
+            raise GeometryError("closest_point_on_curve: distances overflow (coordinates too large)")
+        seeds = grid[near]
+
+    def evaluate(t: np.ndarray, order: int):
+        d = _curve_ders(curve, t[:, 0], order)
+        if order == 0:
+            return d[:, 0]
+        return d[:, 0], d[:, 1:2], d[:, 2:3, None]
+
+    size = float(np.linalg.norm(np.ptp(curve.control_points, axis=0))) or 1.0
+    rep = np.repeat(pts, k, axis=0)
+    edges = [_c0_edges(curve.knots, curve.degree, lo[0], hi[0])]
+    t = _project_cells(evaluate, rep, seeds.reshape(-1, 1), edges, tol, max_iter, size)
+    t_best, xyz, dist = _finish(evaluate(t, 0), rep, t, m, k)
+    return t_best[:, 0], xyz, dist
