@@ -7,6 +7,13 @@ The JSON layout is described by ``scanplan/data/plan.schema.json`` (JSON Schema
 boresight), so a consumer needs no knowledge of the Euler convention. The scanning
 move of a viewpoint runs from ``position + scan_start_mm * travel_axis`` to
 ``position + scan_end_mm * travel_axis`` with the orientation held.
+
+Schema versions: 1.0, and 1.1, which adds an optional top-level ``sequence``
+(the execution order found by :func:`scanplan.ordering.order_plan`: tour cost,
+the ordering QP's bound and gap, travel, scan time, and the collision-free
+moves between scans where a scene was given). A plan is written as 1.1 only
+when it carries a sequence, so plans without one stay readable by 1.0 readers;
+both versions are read.
 """
 
 from __future__ import annotations
@@ -26,9 +33,11 @@ import numpy as np
 from scanplan.errors import PlanFileError
 from scanplan.files import write_atomic
 
-__all__ = ["SCHEMA_VERSION", "Viewpoint", "Trajectory", "Uncovered", "FaceSummary", "Plan", "read_plan"]
+__all__ = ["SCHEMA_VERSION", "SCHEMA_VERSIONS", "Viewpoint", "Trajectory", "Uncovered", "FaceSummary", "Plan", "read_plan"]
 
-SCHEMA_VERSION = "1.0"
+#: The newest schema version this module writes (with a sequence); every version it reads.
+SCHEMA_VERSION = "1.1"
+SCHEMA_VERSIONS = ("1.0", "1.1")
 
 
 def _r(x: float, nd: int = 9) -> float:
@@ -158,7 +167,11 @@ class FaceSummary:
 
 @dataclass(frozen=True)
 class Plan:
-    """A sensing plan (see the module docstring and the JSON schema)."""
+    """A sensing plan (see the module docstring and the JSON schema).
+
+    ``viewpoints`` are in execution order once the plan is ordered; ``sequence``
+    then holds the ordering's record (JSON-like dict, schema ``$defs/sequence``).
+    """
 
     frame_name: str
     part_to_frame: tuple[tuple[float, ...], ...]
@@ -171,7 +184,8 @@ class Plan:
     faces: tuple[FaceSummary, ...]
     summary: dict
     warnings: tuple[str, ...] = ()
-    schema_version: str = SCHEMA_VERSION
+    schema_version: str = "1.0"
+    sequence: dict | None = None
 
     @property
     def poses(self) -> np.ndarray:
@@ -179,8 +193,8 @@ class Plan:
         return np.array([vp.pose for vp in self.viewpoints]).reshape(-1, 7)
 
     def to_json_dict(self) -> dict:
-        return {
-            "schema_version": self.schema_version,
+        d = {
+            "schema_version": "1.1" if self.sequence is not None else self.schema_version,
             "units": {"length": "mm", "angle": "deg"},
             "frame": {"name": self.frame_name, "part_to_frame": [list(r) for r in self.part_to_frame]},
             "part": self.part,
@@ -193,6 +207,9 @@ class Plan:
             "summary": self.summary,
             "warnings": list(self.warnings),
         }
+        if self.sequence is not None:
+            d["sequence"] = self.sequence
+        return d
 
     def to_json(self) -> str:
         """The plan as JSON text (deterministic: sorted keys, fixed float rounding)."""
@@ -214,6 +231,7 @@ class Plan:
             summary=d["summary"],
             warnings=tuple(d["warnings"]),
             schema_version=d["schema_version"],
+            sequence=d.get("sequence"),
         )
 
     def write_json(self, path: str | os.PathLike) -> None:
@@ -264,8 +282,10 @@ def validate_plan_dict(d: Any, source: str = "plan") -> None:
         err = errors[0]
         where = "/".join(str(p) for p in err.absolute_path) or "(top level)"
         raise PlanFileError(f"{source}: field {where}: {err.message}")
-    if d["schema_version"] != SCHEMA_VERSION:  # also fixed by the schema's const
-        raise PlanFileError(f"{source}: schema_version {d['schema_version']!r}, expected {SCHEMA_VERSION!r}")
+    if d["schema_version"] not in SCHEMA_VERSIONS:  # also fixed by the schema's enum
+        raise PlanFileError(f"{source}: schema_version {d['schema_version']!r}, expected one of {SCHEMA_VERSIONS}")
+    if "sequence" in d and d["schema_version"] == "1.0":
+        raise PlanFileError(f"{source}: field sequence: needs schema_version '1.1', got '1.0'")
     n = len(d["viewpoints"])
     for k, vp in enumerate(d["viewpoints"]):
         if vp["index"] != k:
@@ -274,6 +294,9 @@ def validate_plan_dict(d: Any, source: str = "plan") -> None:
         for j, i in enumerate(t["viewpoints"]):
             if i >= n:
                 raise PlanFileError(f"{source}: field trajectories/{k}/viewpoints/{j}: viewpoint {i} does not exist ({n} viewpoints)")
+    for k, move in enumerate((d.get("sequence") or {}).get("moves", [])):
+        if move["after_viewpoint"] + 1 >= n:
+            raise PlanFileError(f"{source}: field sequence/moves/{k}/after_viewpoint: expected < {n - 1}, got {move['after_viewpoint']}")
 
 
 def read_plan(path: str | os.PathLike) -> Plan:
