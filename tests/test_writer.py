@@ -2,8 +2,7 @@
 
 Truth comes from outside the writer: Open CASCADE reads the files (face count,
 area, bounding box, sewing into a closed shell, volume), the fixed-format reader
-``scanplan.cad.sections`` re-reads every number, geomdl evaluates surfaces for
-the trim-curve composition, and the designed parts' areas and volumes are
+``scanplan.cad.sections`` re-reads every number, and the designed parts' areas and volumes are
 computed here from their design (hand formulas for the block, Gauss quadrature
 over the design's (u, v) regions for the hood).
 """
@@ -11,12 +10,10 @@ over the design's (u, v) regions for the hood).
 from __future__ import annotations
 
 import functools
-import importlib.util
 import math
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,25 +21,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from scanplan.cad.sections import parse_iges, read_iges
-from scanplan.cad.writer import DEFAULT_TIMESTAMP, TrimmedFace, curve_on_surface, format_iges, write_iges
+from scanplan.cad.writer import DEFAULT_TIMESTAMP, TrimmedFace, format_iges, write_iges
 from scanplan.errors import GeometryError, IgesError
 from scanplan.geometry.nurbs import NurbsCurve, NurbsSurface
 from scanplan.geometry.refine import reverse_curve
 from scanplan.geometry.trim import TrimmedDomain
 
-ROOT = Path(__file__).resolve().parents[1]
-PARTS = ROOT / "data" / "parts"
-
-
-def _load_make_parts():
-    spec = importlib.util.spec_from_file_location("scanplan_make_parts", PARTS / "make_parts.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-make_parts = _load_make_parts()
+from designed_parts import PARTS, make_parts
 
 
 # ---------------------------------------------------------------------------
@@ -386,63 +371,6 @@ def _distance_to_curve(points: np.ndarray, curve: NurbsCurve) -> np.ndarray:
     from scipy.spatial import cKDTree
 
     return cKDTree(dense).query(points)[0] - 0.5 * np.linalg.norm(np.diff(dense, axis=0), axis=1).max()
-
-
-# ---------------------------------------------------------------------------
-# The exact model-space curve of a trim curve
-# ---------------------------------------------------------------------------
-
-
-def _geomdl_points(surface: NurbsSurface, uv: np.ndarray) -> np.ndarray:
-    from geomdl import NURBS
-
-    s = NURBS.Surface()
-    s.degree_u, s.degree_v = surface.degree_u, surface.degree_v
-    s.ctrlpts_size_u, s.ctrlpts_size_v = surface.weights.shape
-    s.set_ctrlpts(surface.homogeneous.reshape(-1, 4).tolist(), *surface.weights.shape)
-    # geomdl works on knot vectors normalized to [0, 1]
-    u0, u1, v0, v1 = surface.domain
-    s.knotvector_u = ((surface.knots_u - u0) / (u1 - u0)).tolist()
-    s.knotvector_v = ((surface.knots_v - v0) / (v1 - v0)).tolist()
-    local = np.clip((uv - [u0, v0]) / [u1 - u0, v1 - v0], 0.0, 1.0)
-    return np.array(s.evaluate_list(local.tolist()))
-
-
-@pytest.mark.parametrize("piece", range(4))
-def test_curve_on_surface_matches_geomdl(piece):
-    surface = make_parts.hood_surface()
-    outer, hole = make_parts.hood_outline()
-    curve = [hole[0], hole[1], outer[2], make_parts.line((10.0, 140.0), (190.0, 12.0))][piece]
-    image = curve_on_surface(surface, curve)
-    t0, t1 = curve.domain
-    t = np.linspace(t0, t1, 301)
-    np.testing.assert_allclose(image.points(t), _geomdl_points(surface, curve.points(t)), rtol=0, atol=1e-9)
-    # degree (p + q) d: 12 for the rational quadratic arcs, 6 for the line
-    assert image.degree == (12 if piece < 3 else 6)
-
-
-def test_curve_on_surface_keeps_straight_images_straight():
-    surface = make_parts.hood_surface()
-    plane = make_parts.plane_patch((1.0, 2.0, 3.0), (40.0, 10.0, 5.0), (-5.0, 30.0, 2.0))
-    # the hood's front edge is a straight line in space (linear precision, unit weights there)
-    edge = curve_on_surface(surface, make_parts.line((0.0, 0.0), (200.0, 0.0)))
-    assert edge.degree == 1
-    np.testing.assert_allclose(edge.points(np.array(edge.domain)), [[0, 0, 30], [200, 0, 60]], atol=1e-12)
-    # a circle on a plane patch maps to an ellipse of the same degree, weights and knots
-    circle = make_parts.arc((20.0, 15.0), 8.0, 0.0, 360.0)
-    image = curve_on_surface(plane, circle)
-    assert image.degree == 2 and np.array_equal(image.weights, circle.weights)
-    t = np.linspace(*circle.domain, 101)
-    uv = circle.points(t)
-    np.testing.assert_allclose(image.points(t), _geomdl_points(plane, uv), rtol=0, atol=1e-12)
-
-
-def test_curve_on_surface_rejects_bad_input():
-    surface = make_parts.hood_surface()
-    with pytest.raises(GeometryError, match="2D"):
-        curve_on_surface(surface, make_parts.line((0.0, 0.0, 0.0), (1.0, 1.0, 1.0)))
-    with pytest.raises(GeometryError, match="tolerance"):
-        curve_on_surface(surface, make_parts.line((0.0, 0.0), (1.0, 1.0)), tolerance_mm=0.0)
 
 
 # ---------------------------------------------------------------------------
