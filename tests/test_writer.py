@@ -2,9 +2,9 @@
 
 Truth comes from outside the writer: Open CASCADE reads the files (face count,
 area, bounding box, sewing into a closed shell, volume), the fixed-format reader
-``scanplan.cad.sections`` re-reads every number, and the designed parts' areas and volumes are
-computed here from their design (hand formulas for the block, Gauss quadrature
-over the design's (u, v) regions for the hood).
+``scanplan.cad.sections`` re-reads every number, and the designed parts' areas
+and volumes are computed here from their design (hand formulas for the block,
+Gauss quadrature over the design's (u, v) regions for the hood).
 """
 
 from __future__ import annotations
