@@ -1,6 +1,6 @@
 """The paper's table for every bundled part: with and without the strategy, in simulation.
 
-For each part (``data/parts``) :func:`scanplan.evaluation.compare` plans it with
+For each part (``data/parts``) :func:`scanplan.comparison.compare` plans it with
 the strategy (:func:`scanplan.planning.part.plan_part`, default options) and with
 the naive baseline (:func:`scanplan.planning.baseline.naive_plan`), simulates
 both plans' scanning moves with the sensor's noise (seed 0), keeps each
@@ -41,7 +41,7 @@ def one(name: str) -> dict:
 
     from scanplan.cad.part import load_part
     from scanplan.errors import ScanplanError
-    from scanplan.evaluation import compare
+    from scanplan.comparison import compare
     from scanplan.sensor import load_sensor
 
     with warnings.catch_warnings():
@@ -119,7 +119,8 @@ def main() -> None:
         "without: every point of the axis-aligned raster passes. Distances to the exact trimmed NURBS faces on a "
         "random 200 000 of the kept points; coverage: share of the part's area with a kept point within 0.5 mm. "
         "Scan time: scanning moves at scan_speed_mm_s plus straight moves between them at travel_speed_mm_s, "
-        "viewpoints in plan order. "
+        "both plans ordered first (scanplan.ordering.order_plan: the ordering QP, rounding, 2-opt and Or-opt with "
+        "direction flips, free start). "
         "Reading the ratio: with noise only, a point's distance to the surface is about its sigma times the cosine "
         "of its incidence, and sigma ranges from 3.2 um (d = 185 mm, normal incidence) to 7.6 um at the worst "
         "admissible geometry (d = 240 mm, alpha = beta = 35 degrees), about 5.3 um once projected on the normal: "

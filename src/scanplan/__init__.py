@@ -32,6 +32,8 @@ __all__ = [
     "read_plan",
     "simulate_plan",
     "evaluate",
+    "order_plan",
+    "compare",
     "register",
     "ScanplanError",
     "IgesError",
@@ -62,6 +64,8 @@ _LAZY = {
     "read_plan": "scanplan.plan",
     "simulate_plan": "scanplan.simulation",
     "evaluate": "scanplan.evaluation",
+    "order_plan": "scanplan.ordering",
+    "compare": "scanplan.comparison",
     "register": "scanplan.registration",
 }
 

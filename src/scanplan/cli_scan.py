@@ -1,4 +1,4 @@
-"""Command-line subcommands around simulated scans: simulate, evaluate, register, baseline, compare.
+"""Command-line subcommands around simulated scans: order, simulate, evaluate, register, baseline, compare.
 
 Each command is a thin call to one pipeline function; errors a user can cause
 are raised as :class:`scanplan.errors.ScanplanError` subclasses, which the
@@ -157,7 +157,7 @@ def compare(
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
 ) -> None:
     """Plan, simulate and evaluate with and without the strategy; print the paper's table."""
-    from scanplan.evaluation import compare as run
+    from scanplan.comparison import compare as run
     from scanplan.plan import read_plan
     from scanplan.sensor import load_sensor
 
@@ -179,14 +179,67 @@ def compare(
     table.add_row("95th percentile", _mm(b["p95_mm"]), _mm(a["p95_mm"]))
     table.add_row("coverage of the area", f"{100 * b['coverage']:.2f} %", f"{100 * a['coverage']:.2f} %")
     table.add_row("viewpoints", str(b["viewpoints"]), str(a["viewpoints"]))
-    table.add_row("estimated scan time", f"{b['scan_time_s']:.0f} s", f"{a['scan_time_s']:.0f} s")
+    table.add_row("estimated scan time (ordered)", f"{b['scan_time_s']:.0f} s", f"{a['scan_time_s']:.0f} s")
     table.add_row("points (kept)", f"{b['points_kept']}", f"{a['points_kept']}")
     Console().print(table)
     ratio = result.ratio
     typer.echo("ratio of mean distances (with / without): " + ("-" if ratio is None else f"{ratio:.3f}"))
 
 
+def _home(text: Optional[str]):
+    if text is None:
+        return None
+    try:
+        values = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 3:
+        raise ScanplanError(f"--home: expected three numbers X,Y,Z in mm, got {text!r}")
+    return values
+
+
+def order(
+    plan: Path = typer.Argument(..., help="plan file (JSON)"),
+    output: Path = typer.Option(..., "-o", "--output", help="ordered plan file to write (JSON)"),
+    sensor: str = typer.Option("nrcc", "--sensor", help="sensor TOML file or bundled sensor name"),
+    scene: Optional[Path] = typer.Option(None, "--scene", help="scene TOML (objects in the plan's frame): collision-free moves"),
+    part: Optional[Path] = typer.Option(None, "--part", help="IGES file of the scene's part (default: the plan's part path)"),
+    home: Optional[str] = typer.Option(None, "--home", help="head position before the first scan, X,Y,Z in mm (default: free start)"),
+    turn_speed: Optional[float] = typer.Option(None, "--turn-speed", help="turn rate of the head, deg/s (default: turns not timed)"),
+) -> None:
+    """Order the plan's trajectories to reduce travel (the ordering QP); writes the plan in execution order."""
+    import numpy as np
+
+    from scanplan.ordering import OrderOptions, order_plan
+    from scanplan.plan import read_plan
+    from scanplan.sensor import load_sensor
+
+    pl = read_plan(plan)
+    options = OrderOptions(home_mm=_home(home), turn_speed_deg_s=turn_speed)
+    built = None
+    if scene is not None:
+        from scanplan.visibility.scene import load_scene
+
+        placed = _part(part if part is not None else Path(pl.part["path"]))
+        matrix = np.asarray(pl.part_to_frame, dtype=float)
+        if not np.allclose(matrix, np.eye(4)):
+            placed = placed.transformed(matrix)
+        tol = float(np.clip(1e-3 * placed.diagonal_mm, 0.01, 0.2))
+        built = load_scene(scene, placed.tessellate(tol), tessellation_tol_mm=tol)
+    result = order_plan(pl, load_sensor(sensor), scene=built, options=options)
+    result.write_json(output)
+    q = result.sequence
+    bound = "-" if q["bound_s"] is None else f"{q['bound_s']:.1f} s (gap {100 * q['gap']:.1f} %)"
+    typer.echo(f"wrote {output}: {len(result.trajectories)} trajectories, {sum(t['reversed'] for t in q['trajectories'])} "
+               f"reversed; moves between scans {q['tour_cost_s']:.1f} s (file order {q['file_order_tour_cost_s']:.1f} s), "
+               f"bound {bound}; travel {q['travel_mm']:.0f} mm (file order {q['file_order_travel_mm']:.0f} mm), "
+               f"scan time {q['scan_time_s']:.0f} s (file order {q['file_order_scan_time_s']:.0f} s)")
+    if scene is not None:
+        blocked = sum(not m["free"] for m in q["moves"])
+        typer.echo(f"collision-free moves: {len(q['moves']) - blocked} of {len(q['moves'])}")
+
+
 def register_commands(app: typer.Typer) -> None:
-    """Add the ``simulate``, ``evaluate``, ``register``, ``baseline`` and ``compare`` subcommands to ``app``."""
-    for command in (simulate, evaluate, register, baseline, compare):
+    """Add the ``order``, ``simulate``, ``evaluate``, ``register``, ``baseline`` and ``compare`` subcommands to ``app``."""
+    for command in (order, simulate, evaluate, register, baseline, compare):
         app.command(name=command.__name__)(command)

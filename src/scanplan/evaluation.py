@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -52,10 +52,6 @@ __all__ = [
     "beam_faces",
     "select_points",
     "evaluate",
-    "PlanOutcome",
-    "Comparison",
-    "carry_out",
-    "compare",
 ]
 
 
@@ -671,7 +667,7 @@ def beam_faces(cloud: PointCloud, part_mesh: Any, tolerance_mm: float) -> np.nda
         Face ids; -1 where the sensor position is unknown, nothing is hit, or
         the first hit is farther than ``tolerance_mm`` from the point.
     """
-    from scanplan.accuracy import _first_hits, _intersector
+    from scanplan.visibility.rays import first_hits, intersector
 
     n = len(cloud)
     out = np.full(n, -1, dtype=np.int64)
@@ -683,7 +679,7 @@ def beam_faces(cloud: PointCloud, part_mesh: Any, tolerance_mm: float) -> np.nda
     length = np.linalg.norm(rel, axis=1)
     ok = length > 0
     known, origin, rel, length = known[ok], origin[ok], rel[ok], length[ok]
-    ray, tri, _, t = _first_hits(_intersector(part_mesh), part_mesh, origin, rel / length[:, None])
+    ray, tri, _, t = first_hits(intersector(part_mesh), part_mesh, origin, rel / length[:, None])
     near = np.abs(t - length[ray]) <= tolerance_mm
     out[known[ray[near]]] = np.asarray(part_mesh.face_ids, dtype=np.int64)[tri[near]]
     return out
@@ -728,132 +724,3 @@ def select_points(cloud: PointCloud, plan, part_mesh: Any, tolerance_mm: float |
         faces = beam_faces(cloud.subset(check), part_mesh, tolerance_mm)
         keep[check] = faces == want[check]
     return keep
-
-
-# ----------------------------------------------------------------------------- the comparison
-
-
-@dataclass(frozen=True, eq=False)
-class PlanOutcome:
-    """A plan carried out in simulation and evaluated.
-
-    Attributes
-    ----------
-    plan : scanplan.plan.Plan
-    simulation : scanplan.simulation.ScanSimulation
-    kept : (n,) bool
-        Points kept by the per-surface selection (:func:`select_points`).
-    evaluation : Evaluation
-        Of the kept points.
-    scan_time_s : float, s
-    """
-
-    plan: Any
-    simulation: Any
-    kept: np.ndarray
-    evaluation: Evaluation
-    scan_time_s: float
-
-    def summary(self) -> dict:
-        o = self.evaluation.overall
-        return {
-            "mean_mm": o.mean_mm, "rms_mm": o.rms_mm, "p95_mm": o.p95_mm, "max_mm": o.max_mm,
-            "coverage": o.coverage, "viewpoints": len(self.plan.viewpoints),
-            "trajectories": len(self.plan.trajectories), "scan_time_s": self.scan_time_s,
-            "points": len(self.simulation.cloud), "points_kept": int(np.count_nonzero(self.kept)),
-            "points_evaluated": int(self.evaluation.evaluated.size),
-        }
-
-
-@dataclass(frozen=True, eq=False)
-class Comparison:
-    """The plan with the strategy against the naive baseline (the paper's table)."""
-
-    strategy: PlanOutcome
-    baseline: PlanOutcome
-
-    @property
-    def ratio(self) -> float | None:
-        """Mean distance with the strategy over the mean distance without it."""
-        a, b = self.strategy.evaluation.overall.mean_mm, self.baseline.evaluation.overall.mean_mm
-        return a / b if a is not None and b else None
-
-    def to_json(self) -> dict:
-        return {"strategy": self.strategy.summary(), "baseline": self.baseline.summary(), "ratio": self.ratio}
-
-
-def carry_out(plan, part, sensor, *, part_mesh, index: ModelIndex, seed: int = 0,
-              simulation_options=None, evaluation_options: EvaluationOptions | None = None) -> PlanOutcome:
-    """Simulate a plan, keep each trajectory's surface of interest, evaluate and time it.
-
-    ``part_mesh`` and ``index`` are of the part in the plan's frame.
-    """
-    from scanplan.simulation import scan_time_s, simulate_plan
-
-    sim = simulate_plan(plan, part, sensor, seed, options=simulation_options, part_mesh=part_mesh)
-    kept = select_points(sim.cloud, plan, part_mesh)
-    ev = evaluate(sim.cloud.subset(kept), part, index=index, options=evaluation_options)
-    return PlanOutcome(plan, sim, kept, ev, scan_time_s(plan, sensor))
-
-
-def compare(
-    part,
-    sensor,
-    *,
-    plan_options=None,
-    strategy=None,
-    baseline=None,
-    seed: int = 0,
-    simulation_options=None,
-    evaluation_options: EvaluationOptions | None = None,
-    progress=None,
-) -> Comparison:
-    """Plan, simulate and evaluate a part with the strategy and with the naive baseline.
-
-    Parameters
-    ----------
-    part : scanplan.cad.part.Part
-    sensor : Sensor
-    plan_options : PlanOptions, optional
-        For the strategy's plan and both plans' predictions.
-    strategy, baseline : Plan, optional
-        Plans to use instead of making them (:func:`scanplan.planning.part.plan_part`,
-        :func:`scanplan.planning.baseline.naive_plan`); both must be in the part's frame.
-    seed : int
-        Noise seed of the simulations.
-    simulation_options : SimulationOptions, optional
-    evaluation_options : EvaluationOptions, optional
-    progress : callable, optional
-        Called with a short description of each stage.
-
-    Returns
-    -------
-    Comparison
-        Viewpoints are carried out in plan order (the order the plan file gives).
-    """
-    from scanplan.planning.baseline import naive_plan
-    from scanplan.planning.options import PlanOptions
-    from scanplan.planning.part import plan_part
-
-    note = progress or (lambda text: None)
-    options = plan_options or PlanOptions()
-    for name, plan in (("strategy", strategy), ("baseline", baseline)):
-        if plan is not None and not np.allclose(np.asarray(plan.part_to_frame, float), np.eye(4)):
-            raise ScanplanError(f"compare: the {name} plan is in the {plan.frame_name} frame; expected the part's own frame")
-    if strategy is None:
-        note("planning with the strategy")
-        strategy = plan_part(part, sensor, options)
-    if baseline is None:
-        note("planning the naive baseline")
-        baseline = naive_plan(part, sensor, replace(options, reach="none"))
-    note("tessellating and sampling the part")
-    tol = (simulation_options.mesh_tolerance_mm if simulation_options else None) or 1e-3 * part.diagonal_mm
-    mesh = part.tessellate(tol)
-    eopts = evaluation_options or EvaluationOptions()
-    index = model_index(part.faces, mesh, eopts.sample_spacing_mm)
-    outcomes = []
-    for name, plan in (("strategy", strategy), ("baseline", baseline)):
-        note(f"simulating and evaluating the {name}")
-        outcomes.append(carry_out(plan, part, sensor, part_mesh=mesh, index=index, seed=seed,
-                                  simulation_options=simulation_options, evaluation_options=eopts))
-    return Comparison(*outcomes)
