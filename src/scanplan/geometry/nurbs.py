@@ -123,6 +123,11 @@ class NurbsCurve:
         """(dim + 1, n) float: ``homogeneous`` transposed and contiguous, for gathers."""
         return np.ascontiguousarray(self.homogeneous.T)
 
+    @cached_property
+    def _limits(self) -> tuple[int, int, float, float]:
+        """:func:`_span_limits` of the knot vector."""
+        return _span_limits(self.knots, self.degree)
+
     def points(self, t: np.ndarray) -> np.ndarray:
         """Curve points ``C(t)``, (m, dim); see :func:`curve_points`."""
         return curve_points(self, t)
@@ -210,6 +215,11 @@ class NurbsSurface:
         """(4, n_u n_v) float: ``homogeneous`` flattened row-major over (i, j), transposed."""
         return np.ascontiguousarray(self.homogeneous.reshape(-1, 4).T)
 
+    @cached_property
+    def _limits(self) -> tuple[tuple[int, int, float, float], tuple[int, int, float, float]]:
+        """:func:`_span_limits` of the u and of the v knot vector."""
+        return _span_limits(self.knots_u, self.degree_u), _span_limits(self.knots_v, self.degree_v)
+
     def points(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Surface points ``S(u, v)``, (m, 3) mm; see :func:`surface_points`."""
         return surface_points(self, u, v)
@@ -255,12 +265,21 @@ def _order(order: int, what: str) -> int:
     return int(order)
 
 
-def _spans(knots: np.ndarray, degree: int, t: np.ndarray) -> np.ndarray:
-    """A2.1 on an array: ``U[span] <= t < U[span + 1]``, last non-empty span at the end."""
+def _span_limits(knots: np.ndarray, degree: int) -> tuple[int, int, float, float]:
+    """First and last non-empty knot span and the domain ``[U[p], U[n]]`` of a knot vector."""
     n = knots.size - degree - 1
-    span = np.searchsorted(knots, t, side="right") - 1
     nonempty = np.flatnonzero(knots[degree:n] < knots[degree + 1 : n + 1]) + degree
-    return np.clip(span, nonempty[0], nonempty[-1])
+    return int(nonempty[0]), int(nonempty[-1]), float(knots[degree]), float(knots[n])
+
+
+def _spans(knots: np.ndarray, degree: int, t: np.ndarray, limits: tuple | None = None) -> np.ndarray:
+    """A2.1 on an array: ``U[span] <= t < U[span + 1]``, last non-empty span at the end.
+
+    ``limits`` is :func:`_span_limits` of the knot vector when the caller has it.
+    """
+    first, last = (limits or _span_limits(knots, degree))[:2]
+    span = np.searchsorted(knots, t, side="right") - 1
+    return np.minimum(np.maximum(span, first), last)
 
 
 def find_span(knots: np.ndarray, degree: int, t: np.ndarray) -> np.ndarray:
@@ -382,11 +401,41 @@ def basis_function_derivatives(
 _CHUNK = 16384  # parameters evaluated together; larger inputs go in blocks of this size
 
 
-def _basis(knots: np.ndarray, p: int, t: np.ndarray, order: int) -> tuple[np.ndarray, np.ndarray]:
-    """Clamp, find spans and run A2.3: first control index (m,), ders (order + 1, p + 1, m)."""
-    n = knots.size - p - 1
-    t = np.clip(t, knots[p], knots[n])
-    span = _spans(knots, p, t)
+def _basis_values(knots: np.ndarray, p: int, span: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Algorithm A2.2 over arrays of parameters: the non-zero basis functions, (p + 1, m).
+
+    The inner loop of A2.2 runs over ``r`` for each ``j``; every ``r`` is done at
+    once here.  ``N[r] = saved + right[r + 1] temp[r]`` with ``saved = left[j - r + 1]
+    temp[r - 1]`` are the same floating-point operations as the loop (addition and
+    multiplication commute exactly), so the values equal those of A2.3's ``ndu``.
+    """
+    m = t.size
+    left = t[None, :] - knots[span[None, :] + 1 - np.arange(1, p + 1)[:, None]]  # left[j - 1] = t - U[span + 1 - j]
+    right = knots[span[None, :] + np.arange(1, p + 1)[:, None]] - t[None, :]  # right[j - 1] = U[span + j] - t
+    n = np.ones((1, m))
+    for j in range(1, p + 1):
+        # temp[r] = N[r] / (right[r + 1] + left[j - r]), r = 0..j-1
+        temp = n / (right[:j] + left[j - 1 :: -1])
+        new = np.empty((j + 1, m))
+        new[:j] = right[:j] * temp
+        new[j] = left[0] * temp[j - 1]
+        if j > 1:
+            new[1:j] += left[j - 1 : 0 : -1] * temp[: j - 1]
+        n = new
+    return n
+
+
+def _basis(knots: np.ndarray, p: int, t: np.ndarray, order: int, limits: tuple | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Clamp, find spans and run A2.3 (A2.2 for ``order`` 0).
+
+    Returns the first control index (m,) and ders (order + 1, p + 1, m); ``limits``
+    is :func:`_span_limits` of the knot vector when the caller has it.
+    """
+    limits = limits or _span_limits(knots, p)
+    t = np.minimum(np.maximum(t, limits[2]), limits[3])
+    span = _spans(knots, p, t, limits)
+    if order == 0:
+        return span - p, _basis_values(knots, p, span, t)[None]
     return span - p, _basis_ders(knots, p, span, t, order)
 
 
@@ -431,11 +480,16 @@ def _curve_ders(curve: NurbsCurve, t: np.ndarray, order: int) -> np.ndarray:
     if t.size > _CHUNK:
         starts = range(0, t.size, _CHUNK)
         return np.concatenate([_curve_ders(curve, t[i : i + _CHUNK], order) for i in starts])
-    first, nders = _basis(curve.knots, curve.degree, t, order)
+    p = curve.degree
+    first, nders = _basis(curve.knots, p, t, order, curve._limits)
     columns = curve._pw_columns  # (dim + 1, n)
-    aw = np.zeros((order + 1, columns.shape[0], t.size))
-    for a in range(curve.degree + 1):
-        aw += nders[:, a, None, :] * columns[None, :, first + a]
+    # all p + 1 control columns of every parameter in one gather: (dim + 1, p + 1, m)
+    gathered = columns[:, first[None, :] + np.arange(p + 1)[:, None]]
+    aw = nders[:, 0, None, :] * gathered[None, :, 0]
+    for a in range(1, p + 1):
+        aw += nders[:, a, None, :] * gathered[None, :, a]
+    if order == 0:
+        return np.ascontiguousarray((aw[0, :-1] / aw[0, -1:]).T)[:, None, :]
     return np.ascontiguousarray(np.moveaxis(_rational_curve(aw), -1, 0))
 
 
@@ -487,18 +541,23 @@ def _surface_ders(surface: NurbsSurface, u: np.ndarray, v: np.ndarray, order: in
         blocks = [_surface_ders(surface, u[i : i + _CHUNK], v[i : i + _CHUNK], order) for i in starts]
         return np.concatenate(blocks)
     p, q = surface.degree_u, surface.degree_v
-    iu, nu = _basis(surface.knots_u, p, u, order)
-    iv, nv = _basis(surface.knots_v, q, v, order)
+    limits_u, limits_v = surface._limits
+    iu, nu = _basis(surface.knots_u, p, u, order, limits_u)
+    iv, nv = _basis(surface.knots_v, q, v, order, limits_v)
     n_v = surface.weights.shape[1]
     columns = surface._pw_columns  # (4, n_u n_v)
-    aw = np.zeros((order + 1, order + 1, 4, u.size))
-    row = np.empty((order + 1, 4, u.size))
-    for a in range(p + 1):
-        start = (iu + a) * n_v + iv
-        row[:] = 0.0
-        for b in range(q + 1):
-            row += nv[:, b, None, :] * columns[None, :, start + b]
-        aw += nu[:, a, None, None, :] * row[None]
+    # the (p + 1) x (q + 1) control columns of every parameter pair in one gather: (4, p + 1, q + 1, m)
+    start = (iu[None, :] + np.arange(p + 1)[:, None]) * n_v + iv[None, :]
+    gathered = columns[:, start[:, None, :] + np.arange(q + 1)[None, :, None]]
+    # rows[k, c, a] = sum_b N_b^(k)(v) Pw[a, b]: the inner sum of A3.6, b in order
+    rows = nv[:, 0, None, None, :] * gathered[None, :, :, 0]  # (L + 1, 4, p + 1, m)
+    for b in range(1, q + 1):
+        rows += nv[:, b, None, None, :] * gathered[None, :, :, b]
+    aw = nu[:, 0, None, None, :] * rows[None, :, :, 0]  # (K + 1, L + 1, 4, m)
+    for a in range(1, p + 1):
+        aw += nu[:, a, None, None, :] * rows[None, :, :, a]
+    if order == 0:
+        return np.ascontiguousarray((aw[0, 0, :3] / aw[0, 0, 3:]).T)[:, None, None, :]
     return np.ascontiguousarray(np.moveaxis(_rational_surface(aw), -1, 0))
 
 
@@ -544,9 +603,9 @@ def surface_points(surface: NurbsSurface, u: np.ndarray, v: np.ndarray) -> np.nd
     return surface_derivatives(surface, u, v, 0)[:, 0, 0]
 
 
-def _dense_basis(knots: np.ndarray, p: int, t: np.ndarray, order: int) -> np.ndarray:
+def _dense_basis(knots: np.ndarray, p: int, t: np.ndarray, order: int, limits: tuple) -> np.ndarray:
     """(order + 1, len(t), n) basis-derivative matrices, zero outside the non-zero band."""
-    first, nders = _basis(knots, p, t, order)
+    first, nders = _basis(knots, p, t, order, limits)
     dense = np.zeros((order + 1, t.size, knots.size - p - 1))
     rows = np.arange(t.size)
     for a in range(p + 1):
@@ -580,8 +639,8 @@ def surface_grid_derivatives(
     us = _params(us, "surface_grid_derivatives (us)")
     vs = _params(vs, "surface_grid_derivatives (vs)")
     order = _order(order, "surface_grid_derivatives")
-    bu = _dense_basis(surface.knots_u, surface.degree_u, us, order)  # (K, a, n_u)
-    bv = _dense_basis(surface.knots_v, surface.degree_v, vs, order)  # (L, b, n_v)
+    bu = _dense_basis(surface.knots_u, surface.degree_u, us, order, surface._limits[0])  # (K, a, n_u)
+    bv = _dense_basis(surface.knots_v, surface.degree_v, vs, order, surface._limits[1])  # (L, b, n_v)
     pw = surface.homogeneous
     n_u, n_v = pw.shape[:2]
     half = (bu @ pw.reshape(n_u, -1)).reshape(order + 1, us.size, n_v, 4).transpose(0, 3, 1, 2)
