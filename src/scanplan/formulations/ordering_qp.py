@@ -286,7 +286,7 @@ class OrderingQP:
         cp = _cvxpy()
         problem, x, constraints, pair_id = self._problem
         try:
-            problem.solve(solver=cp.OSQP, eps_abs=eps, eps_rel=eps, max_iter=max_iter, polish=True)
+            problem.solve(solver=cp.OSQP, eps_abs=eps, eps_rel=eps, max_iter=max_iter, polishing=True, warm_start=False)
         except cp.error.SolverError as exc:
             raise SolverError(f"OrderingQP: OSQP failed: {exc}") from None
         status = _STATUS.get(problem.status, "solver_error")
