@@ -22,7 +22,7 @@ from scipy.optimize import nnls
 from scipy.spatial.transform import Rotation
 
 from scanplan.frames import euler_zyz
-from scanplan.formulations.viewpoint_nlp import Cut, HalfSpaceCut, PointClearanceCut, Reach
+from scanplan.formulations.viewpoint_data import Cut, HalfSpaceCut, PointClearanceCut, Reach
 from scanplan.sensor import Sensor, measure
 
 # The paper's fitted dispersions (Prieto et al. 1999, section 3.2), mm^2.
