@@ -6,7 +6,7 @@ geometry, and the modelled variance is ``Var(d) + Var(alpha) + Var(beta)``
 (equations 3 to 8 of ``formulations/viewpoint_nlp.md``).
 
 :func:`measure_line` casts the laser line's rays against the part's
-tessellation with Embree (through trimesh), then refines every hit by Newton's
+tessellation with Embree (:mod:`scanplan.visibility.rays`), then refines every hit by Newton's
 method on the exact NURBS surface of the face that was hit, seeded from the
 triangle's parameter coordinates. :func:`best_accuracy` gives, for sample
 points of a face and a set of viewpoints, the best modelled variance and the
@@ -31,10 +31,6 @@ from scanplan.frames import viewpoint_frames
 from scanplan.geometry.nurbs import NurbsSurface, surface_derivatives, surface_normals
 from scanplan.sensor import PLANE_TOL_MM, Sensor, measure
 from scanplan.visibility.rays import barycentric_uv, first_hits, intersector
-
-# evaluation.py still imports these two private names; they go once it imports from scanplan.visibility.rays
-_first_hits = first_hits
-_intersector = intersector
 
 __all__ = [
     "LineMeasurement",
