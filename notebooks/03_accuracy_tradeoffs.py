@@ -1,0 +1,159 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.7
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 03 Accuracy against effort on one face
+#
+# Two knobs set how much scanning a face costs and how accurately it is
+# measured:
+#
+# - the **specified accuracy** (`PlanOptions.accuracy_sigma_mm`): when the
+#   predicted sigma of some area exceeds it, the planner splits the trajectory
+#   into parallel ones that use the old one as an edge (the paper's section 4.3
+#   and Figure 10 (c)), until the specification is met or can no longer be;
+# - the **viewpoint spacing** `b` along a trajectory (`PlanOptions.spacing_mm`):
+#   between two viewpoints the sensor scans the rectangle `R = a * b`
+#   (section 4.2) with its orientation held, so a longer `b` means fewer
+#   viewpoints, each one farther from the local normal at the ends of its move.
+#
+# Both are studied on one small doubly curved face: face 9 of the bundled
+# `sunglasses_lens.igs` (a Geomagic freeform lens, about 450 mm^2).
+
+# %%
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+import scanplan
+
+PARTS = Path("..", "data", "parts")
+FACE = 9
+
+part = scanplan.load_part(PARTS / "sunglasses_lens.igs")
+sensor = scanplan.load_sensor("nrcc")
+face = part.face(FACE)
+print(f"face {FACE}: {face.area_mm2:.1f} mm^2, extent {np.round(face.bbox_mm[3:] - face.bbox_mm[:3], 1)} mm")
+
+
+# %% [markdown]
+# ## Specified accuracy
+#
+# The face is planned for a range of specifications, from loose (only
+# coverage asked) down to just above the sensor's floor of 3.26 um.
+# `share_meeting_spec` is the share of the face's area predicted to meet
+# the specification; the uncovered area is broken down by reason.
+
+# %%
+def plan_face(**options):
+    """The plan of the studied face alone (the whole part still forms the reach sphere)."""
+    return scanplan.plan_part(part, sensor, scanplan.PlanOptions(**options), faces=[FACE])
+
+
+specs_um = [None, 4.2, 4.0, 3.8, 3.7, 3.6, 3.5, 3.45, 3.4, 3.35, 3.3]
+by_spec = [plan_face(accuracy_sigma_mm=None if s is None else s / 1000) for s in specs_um]
+
+# %%
+print(f"{'spec um':>8} {'traj':>5} {'vps':>5} {'meets %':>8} {'mean um':>8} {'worst um':>9}   uncovered mm^2")
+for spec, p in zip(specs_um, by_spec):
+    s = p.summary
+    lost = ", ".join(f"{k} {v:.1f}" for k, v in sorted(s["uncovered_mm2"].items())) or "-"
+    print(f"{'none' if spec is None else spec:>8} {s['trajectories']:>5} {s['viewpoints']:>5} "
+          f"{100 * s['share_meeting_spec']:>8.1f} {1000 * s['mean_sigma_mm']:>8.3f} {1000 * s['max_sigma_mm']:>9.3f}   {lost}")
+
+# %%
+x = np.array([s for s in specs_um if s is not None])
+runs = [p.summary for s, p in zip(specs_um, by_spec) if s is not None]
+fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4))
+ax1.plot(x, [r["viewpoints"] for r in runs], "o-", label="viewpoints")
+ax1.plot(x, [r["trajectories"] for r in runs], "s-", label="trajectories")
+ax1.set_xlabel("specified sigma (um)")
+ax1.set_ylabel("count")
+ax1.invert_xaxis()
+ax1.legend()
+ax1.set_title("effort")
+ax2.plot(x, [100 * r["share_meeting_spec"] for r in runs], "o-", color="tab:green")
+ax2.set_xlabel("specified sigma (um)")
+ax2.set_ylabel("area meeting the specification (%)")
+ax2.invert_xaxis()
+ax2.set_title("result")
+fig.suptitle(f"sunglasses_lens.igs face {FACE}: tighter specification, more trajectories")
+plt.show()
+
+# %% [markdown]
+# Reading the two panels together: a loose specification is met with the
+# trajectories that coverage alone needs; tightening it adds parallel
+# trajectories and lowers the predicted mean and worst sigma. Close to the
+# floor the plan stops changing: no further split lowers the sigma, the extra
+# area is reported as `accuracy_unreachable`, and the share meeting the
+# specification falls steeply instead of the effort rising. The specification
+# worth asking of this face lies just above that knee.
+#
+# ## Viewpoint spacing
+#
+# With coverage only asked, the spacing `b` between the viewpoints of a
+# trajectory is set explicitly. The default is the distance scanned in
+# `profiles_per_viewpoint` laser lines, `128 * 5 mm/s / 20 Hz = 32 mm` for
+# this sensor.
+
+# %%
+spacings_mm = [1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0]
+by_spacing = [plan_face(spacing_mm=b) for b in spacings_mm]
+
+# %%
+print(f"{'b mm':>6} {'vps':>5} {'traj':>5} {'mean um':>8} {'worst um':>9}")
+for b, p in zip(spacings_mm, by_spacing):
+    s = p.summary
+    print(f"{b:>6g} {s['viewpoints']:>5} {s['trajectories']:>5} {1000 * s['mean_sigma_mm']:>8.3f} {1000 * s['max_sigma_mm']:>9.3f}")
+
+# %%
+fig, ax = plt.subplots(figsize=(7, 4))
+ax.semilogx(spacings_mm, [1000 * p.summary["mean_sigma_mm"] for p in by_spacing], "o-", label="mean sigma")
+ax.semilogx(spacings_mm, [1000 * p.summary["max_sigma_mm"] for p in by_spacing], "s-", label="worst sigma")
+ax.set_xlabel("viewpoint spacing b (mm)")
+ax.set_ylabel("predicted sigma (um)")
+ax2 = ax.twinx()
+ax2.semilogx(spacings_mm, [p.summary["viewpoints"] for p in by_spacing], "^:", color="tab:gray", label="viewpoints")
+ax2.set_ylabel("viewpoints")
+ax.set_xticks(spacings_mm, [f"{b:g}" for b in spacings_mm])
+ax.set_xticks([], minor=True)
+lines = ax.get_legend_handles_labels()
+more = ax2.get_legend_handles_labels()
+ax.legend(lines[0] + more[0], lines[1] + more[1], loc="center right")
+ax.set_title(f"sunglasses_lens.igs face {FACE}: predicted sigma against spacing")
+plt.show()
+
+# %% [markdown]
+# On this curved face the held orientation costs accuracy as `b` grows: the
+# mean sigma rises steadily with the spacing and the worst sigma rises beyond a
+# few millimetres, while the number of viewpoints falls roughly as `1 / b`.
+#
+# Dense viewpoints on one trajectory and a second trajectory are two ways to
+# spend effort on the same face. Side by side, the densest single trajectory
+# and the cheapest plan with two trajectories from the first table:
+
+# %%
+dense = by_spacing[0].summary
+two = next(p.summary for p in by_spec if p.summary["trajectories"] == 2)
+for name, r in ((f"one trajectory, b = {spacings_mm[0]:g} mm", dense), ("two trajectories, default b", two)):
+    print(f"{name:<30} {r['viewpoints']:>3} viewpoints  mean {1000 * r['mean_sigma_mm']:.3f} um  "
+          f"worst {1000 * r['max_sigma_mm']:.3f} um")
+
+# %% [markdown]
+# The second trajectory buys the same mean sigma and a lower worst sigma with
+# about a tenth of the viewpoints. Shrinking `b` removes only the error along
+# the trajectory; what remains at `b = 1 mm` comes from across it, from the
+# laser line's span over the curved face, and only narrower lines (more
+# trajectories) reduce that: the refinement of the paper's Figure 10 (c).
