@@ -15,19 +15,9 @@ from scanplan.geometry.conversion import nurbs_parameter_to_angle
 from scanplan.geometry.nurbs import curve_derivatives, curve_points
 
 from geomdl_reference import gd_curve_points
+from test_conversion import samples, tilted_frame
 
 TOL = 1e-9
-
-
-def tilted_frame() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    z = np.array([1.0, -2.0, 2.0]) / 3.0
-    x = np.array([2.0, 2.0, 1.0]) / 3.0
-    return x, np.cross(z, x), z
-
-
-def samples(lo: float, hi: float, n: int = 200, seed: int = 0) -> np.ndarray:
-    rng = np.random.default_rng(seed)
-    return np.concatenate([[lo, hi], rng.uniform(lo, hi, n)])
 
 
 def test_parabola_and_hyperbola_arcs():
