@@ -21,11 +21,14 @@ import pytest
 from scanplan.errors import PlanFileError, PlanningError
 from scanplan.formulations.ordering_qp import (
     OrderingQP,
+    candidate_arcs,
     local_search,
     lower_bound,
     node_units,
     order_nodes,
     path_cost,
+    relax,
+    violated_subtours,
 )
 from scanplan.ordering import OrderOptions, order_plan, scan_segments, transition_costs
 from scanplan.plan import Plan, read_plan
@@ -96,25 +99,23 @@ INSTANCES = instances()
 def solved():
     rows = []
     for cost in INSTANCES:
-        qp = OrderingQP(cost)
-        sol = qp.solve()
-        tour = order_nodes(cost, qp=qp)
-        rows.append((cost, sol, tour, brute_force(cost)))
+        sol = OrderingQP(cost).solve()
+        rows.append((cost, sol, relax(cost), order_nodes(cost), brute_force(cost)))
     return rows
 
 
 def test_bound_below_optimum_below_tour(solved):
-    for cost, sol, tour, best in solved:
+    for cost, sol, rounds, tour, best in solved:
         scale = 1e-7 * max(1.0, best)
-        assert sol.status == "optimal"
-        assert sol.bound_s <= best + scale
+        assert sol.status == "optimal" and rounds.status == "optimal"
+        assert sol.bound_s <= rounds.bound_s <= best + scale
         assert best <= tour.cost_s + scale
         assert tour.cost_s == pytest.approx(path_cost(tour.path, cost), abs=1e-12)
         assert tour.cost_s <= tour.file_order_cost_s + 1e-12
 
 
 def test_tour_is_a_tour(solved):
-    for cost, _, tour, _ in solved:
+    for cost, _, _, tour, _ in solved:
         n = cost.shape[0] // 2
         assert tour.path[0] == 0 and tour.path.size == n + 1
         assert sorted(node_units(cost.shape[0])[tour.path[1:]]) == list(range(1, n + 1))
@@ -122,12 +123,12 @@ def test_tour_is_a_tour(solved):
 
 def test_tour_optimal_on_most_instances(solved):
     # the QP's rounding plus 2-opt/Or-opt found the optimum on all 30 when written; "most" asks 80 %
-    hits = sum(abs(tour.cost_s - best) <= 1e-7 * max(1.0, best) for _, _, tour, best in solved)
+    hits = sum(abs(tour.cost_s - best) <= 1e-7 * max(1.0, best) for _, _, _, tour, best in solved)
     assert hits >= 0.8 * len(solved)
 
 
 def test_relaxation_is_feasible_for_its_constraints(solved):
-    for cost, sol, _, _ in solved:
+    for cost, sol, _, _, _ in solved:
         n_nodes = cost.shape[0]
         units = node_units(n_nodes)
         x = sol.x
@@ -156,15 +157,29 @@ def test_weak_duality_for_any_multipliers():
             assert lower_bound(cost, pi, rho, nu, mu=0.01, c_ref=1.0) <= best + 1e-9
 
 
-def test_sparse_arc_set_keeps_a_valid_bound():
+def test_candidate_arcs_keep_a_valid_bound():
     rng = np.random.default_rng(3)
     for _ in range(4):
         a, b = segments_instance(rng, 7)
         cost = transition_costs(*node_arrays(a, b)[:2], travel_speed_mm_s=50.0)
-        qp = OrderingQP(cost, full_arcs_limit=3, candidate_units=2)
+        best = brute_force(cost)
+        qp = OrderingQP(cost, arcs=candidate_arcs(cost, 2))
         assert qp.arcs.shape[0] < (2 * 7 + 1) * 14 - 14
-        sol = qp.solve()
-        assert sol.bound_s <= brute_force(cost) + 1e-7
+        assert qp.solve().bound_s <= best + 1e-7
+        priced = relax(cost, full_arcs_limit=3, candidate_units=2)
+        assert priced.arcs >= qp.arcs.shape[0] and priced.bound_s <= best + 1e-7
+
+
+def test_disconnected_successors_give_a_subtour_row():
+    # n = 4: the depot with trajectory 0, and trajectories 1, 2, 3 in a cycle of their own
+    x = np.zeros((9, 9))
+    x[0, 1] = x[1, 0] = 1.0
+    x[3, 5] = x[5, 7] = x[7, 3] = 1.0
+    rows = violated_subtours(x)
+    assert rows.shape == (1, 9)
+    assert rows[0].tolist() == [False, False, False, True, True, True, True, True, True]
+    x[1, 0], x[1, 3], x[7, 3], x[7, 0] = 0.0, 1.0, 0.0, 1.0  # one tour: nothing to add
+    assert violated_subtours(x).shape == (0, 9)
 
 
 def test_unfinished_solve_is_a_status_with_a_valid_bound():

@@ -28,7 +28,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from scanplan.errors import PlanningError
-from scanplan.formulations.ordering_qp import OrderingQP, Tour, order_nodes
+from scanplan.formulations.ordering_qp import Tour, order_nodes
 from scanplan.frames import viewpoint_frames
 from scanplan.plan import Plan, Trajectory, _r
 
@@ -188,7 +188,7 @@ def plan_tour(plan: Plan, sensor, options: OrderOptions | None = None) -> Tour:
     starts, ends, fs, fe = node_geometry(plan)
     cost = transition_costs(starts, ends, fs, fe, travel_speed_mm_s=sensor.travel_speed_mm_s,
                             turn_speed_deg_s=opts.turn_speed_deg_s, home_mm=opts.home_mm)
-    return order_nodes(cost, qp=OrderingQP(cost))
+    return order_nodes(cost)
 
 
 def _travel(plan: Plan, sensor, opts: OrderOptions) -> tuple[float, float]:
@@ -264,7 +264,7 @@ def order_plan(plan: Plan, sensor, *, scene=None, options: OrderOptions | None =
     -------
     Plan
         Schema 1.1, with ``sequence``: ``tour_cost_s`` (transition time, equation 2),
-        ``bound_s`` and ``gap`` (equation 11; ``None`` where the QP gave no bound),
+        ``bound_s`` and ``gap`` (equation 12; ``None`` where the QP gave no bound),
         ``file_order_tour_cost_s``, ``travel_mm`` and ``scan_time_s`` of the ordered
         plan and ``file_order_travel_mm``, ``file_order_scan_time_s`` of the input's
         viewpoint order, and per trajectory its ``source_id`` and ``reversed``.
@@ -298,6 +298,7 @@ def order_plan(plan: Plan, sensor, *, scene=None, options: OrderOptions | None =
         "scan_speed_mm_s": _r(sensor.scan_speed_mm_s),
         "turn_speed_deg_s": None if opts.turn_speed_deg_s is None else _r(opts.turn_speed_deg_s),
         "qp_status": tour.status,
+        "qp_rounds": tour.rounds,
         "tour_cost_s": _r(tour.cost_s),
         "bound_s": _r(tour.bound_s) if math.isfinite(tour.bound_s) else None,
         "gap": None if gap is None else _r(gap),

@@ -13,8 +13,9 @@ equation (1) is.
 A tour is an open path ``[0, p_1, .., p_n]``: the depot, then one node of each
 trajectory in execution order.
 
-:class:`OrderingQP` is the program (equations 3 to 7), built once and solved
-by cvxpy with OSQP; :func:`lower_bound` evaluates the bound (9)-(11) from any
+:class:`OrderingQP` is the program (equations 3 to 8), built once and solved
+by cvxpy with OSQP; :func:`relax` solves it in rounds, pricing arcs and adding
+subtour rows (section 5); :func:`lower_bound` evaluates the bound (10)-(12) from any
 multipliers; :func:`round_to_path` and :func:`local_search` make and improve
 a tour (sections 6 and 7); :func:`order_nodes` runs the whole method.
 """
@@ -22,7 +23,7 @@ a tour (sections 6 and 7); :func:`order_nodes` runs the whole method.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 
 import numpy as np
@@ -32,6 +33,10 @@ from scanplan.errors import MissingDependency, PlanningError, SolverError
 __all__ = [
     "OrderingQP",
     "OrderingSolution",
+    "relax",
+    "reduced_costs",
+    "candidate_arcs",
+    "violated_subtours",
     "Tour",
     "flip",
     "node_units",
@@ -104,11 +109,17 @@ class OrderingSolution:
     x : (N, N) float in [0, 1]
         Fractional successors (zeros where OSQP returned none).
     bound_s : float, s
-        Lower bound (11) on every tour's cost; ``-inf`` where no multipliers came back.
+        Lower bound (12) on every tour's cost, at least 0; ``-inf`` where no multipliers came back.
     objective : float
         Value of (3) in scaled units (``nan`` where not solved).
     arcs : int
         Arcs of the QP (section 5).
+    subtours : int
+        Subtour rows (8) of the QP.
+    reduced : (N, N) float
+        Reduced costs (9) of all arcs (``nan`` off the arcs, or where no multipliers came back).
+    rounds : int
+        QP solves that led to this solution (section 5).
     """
 
     status: str
@@ -116,14 +127,18 @@ class OrderingSolution:
     bound_s: float
     objective: float
     arcs: int
+    subtours: int
+    reduced: np.ndarray
+    rounds: int = 1
 
     @property
     def optimal(self) -> bool:
         return self.status == "optimal"
 
 
-def lower_bound(cost: np.ndarray, pi: np.ndarray, rho: np.ndarray, nu: np.ndarray, *, mu: float, c_ref: float) -> float:
-    """The lower bound (11) on every tour's cost from multipliers, evaluated over all arcs.
+def reduced_costs(cost: np.ndarray, pi: np.ndarray, rho: np.ndarray, nu: np.ndarray, subtours: np.ndarray,
+                  sigma: np.ndarray, *, c_ref: float) -> tuple[np.ndarray, float]:
+    """Reduced costs (9) of all arcs and the constant of the Lagrangian.
 
     Parameters
     ----------
@@ -133,68 +148,130 @@ def lower_bound(cost: np.ndarray, pi: np.ndarray, rho: np.ndarray, nu: np.ndarra
     rho : (n + 1,) float
         Multipliers of the unit rows (5).
     nu : (n + 1, n + 1) float
-        Multipliers of the two-cycle rows (7), symmetric; clipped at 0.
-    mu : float
-        Weight of the quadratic term of (3).
+        Multipliers of the two-cycle rows (7), upper triangle used, clipped at 0.
+    subtours : (K, N) bool
+        Node sets ``S`` of the subtour rows (8).
+    sigma : (K,) float
+        Their multipliers, clipped at 0.
     c_ref : float, s
         Cost scale of (3).
 
     Returns
     -------
-    float, s
-        ``c_ref max(g_0, g_mu - mu (n + 1) / 2)``, equations (9)-(11).
+    reduced : (N, N) float
+        ``nan`` off the arcs.
+    constant : float
+        ``sum rho - sum nu + sum sigma``.
     """
     n_nodes = cost.shape[0]
     units = node_units(n_nodes)
-    mask = arc_mask(n_nodes)
-    nu = np.maximum(np.asarray(nu, dtype=float), 0.0)
-    nu = np.triu(nu, 1)
-    nu = nu + nu.T
-    reduced = cost / c_ref + pi[:, None] - pi[None, :] - rho[units][None, :] + nu[units[:, None], units[None, :]]
-    r = reduced[mask]
-    base = float(np.sum(rho) - np.sum(np.triu(nu, 1)))
+    nu = np.triu(np.maximum(np.asarray(nu, dtype=float), 0.0), 1)
+    sym = nu + nu.T
+    sigma = np.maximum(np.asarray(sigma, dtype=float).reshape(-1), 0.0)
+    r = cost / c_ref + pi[:, None] - pi[None, :] - rho[units][None, :] + sym[units[:, None], units[None, :]]
+    if sigma.size:
+        m = np.asarray(subtours, dtype=float).reshape(sigma.size, n_nodes)
+        r = r - (m.T * sigma) @ (1.0 - m)
+    r[~arc_mask(n_nodes)] = np.nan
+    return r, float(np.sum(rho) - np.sum(nu) + np.sum(sigma))
+
+
+def lower_bound(cost: np.ndarray, pi: np.ndarray, rho: np.ndarray, nu: np.ndarray, *, mu: float, c_ref: float,
+                subtours: np.ndarray | None = None, sigma: np.ndarray | None = None) -> float:
+    """The lower bound (12) on every tour's cost from any multipliers, evaluated over all arcs.
+
+    Parameters
+    ----------
+    cost, pi, rho, nu, subtours, sigma, c_ref
+        As for :func:`reduced_costs` (no subtour rows by default).
+    mu : float
+        Weight of the quadratic term of (3).
+
+    Returns
+    -------
+    float, s
+        ``c_ref max(g_0, g_mu - mu (n + 1) / 2)``, equations (10)-(12); may be negative
+        for poor multipliers (costs are non-negative, so 0 is a bound too).
+    """
+    n_nodes = cost.shape[0]
+    if subtours is None or sigma is None:
+        subtours, sigma = np.zeros((0, n_nodes), dtype=bool), np.zeros(0)
+    reduced, base = reduced_costs(cost, pi, rho, nu, subtours, sigma, c_ref=c_ref)
+    r = reduced[arc_mask(n_nodes)]
     g0 = base + float(np.minimum(r, 0.0).sum())
     xs = np.clip(-r / mu, 0.0, 1.0)
     gmu = base + float(np.sum(r * xs + 0.5 * mu * xs * xs))
-    n_units = int(units[-1]) + 1
+    n_units = n_nodes // 2 + 1
     return c_ref * max(g0, gmu - 0.5 * mu * n_units)
+
+
+def candidate_arcs(cost: np.ndarray, candidate_units: int) -> np.ndarray:
+    """``(m, 2)`` int: arcs to and from each unit's cheapest units, and all depot arcs (section 5)."""
+    n_nodes = cost.shape[0]
+    units = node_units(n_nodes)
+    mask = arc_mask(n_nodes)
+    n_units = n_nodes // 2 + 1
+    unit_cost = np.full((n_units, n_units), np.inf)
+    np.minimum.at(unit_cost, (units[:, None].repeat(n_nodes, 1), units[None, :].repeat(n_nodes, 0)),
+                  np.where(mask, cost + cost.T, np.inf))
+    np.fill_diagonal(unit_cost, np.inf)
+    k = min(int(candidate_units), n_units - 2)
+    keep = np.zeros((n_units, n_units), dtype=bool)
+    if k >= 1:
+        near = np.argsort(unit_cost[1:, 1:], axis=1, kind="stable")[:, :k] + 1
+        keep[np.repeat(np.arange(1, n_units), k), near.ravel()] = True
+    keep |= keep.T
+    keep[0, :] = keep[:, 0] = True
+    u, v = np.nonzero(mask & keep[units[:, None], units[None, :]])
+    return np.column_stack([u, v])
 
 
 @dataclass(frozen=True, eq=False)
 class OrderingQP:
-    """The relaxation (3)-(7) of the tour over a transition cost matrix.
+    """The relaxation (3)-(8) of the tour over a transition cost matrix, on given arcs and subtour rows.
 
     Parameters
     ----------
     cost : (2 n + 1, 2 n + 1) float, s
         Transition costs over nodes (module docstring), symmetric under reversal.
+    arcs : (m, 2) int, optional
+        The arcs ``(u, v)`` of the program; all arcs by default (section 5).
+    subtours : (K, N) bool, optional
+        Node sets ``S`` (unions of units, without the depot) of the rows (8).
     mu : float
         Weight of the strictly convex term of (3).
-    full_arcs_limit : int
-        All arcs when ``n`` is at most this; a candidate set otherwise (section 5).
-    candidate_units : int
-        Cheapest other units whose arcs each unit keeps in a candidate set.
 
     Notes
     -----
     :meth:`build` makes the cvxpy problem once (cached); :meth:`solve` solves it
     with OSQP and never raises on an infeasible or unfinished solve: the status
-    says so.
+    says so. :func:`relax` runs the rounds of section 5 (pricing, subtour rows).
     """
 
     cost: np.ndarray
+    arcs: np.ndarray | None = None
+    subtours: np.ndarray | None = None
     mu: float = 0.01
-    full_arcs_limit: int = 120
-    candidate_units: int = 10
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "cost", _check_cost(self.cost))
+        n_nodes = self.cost.shape[0]
         if not (isinstance(self.mu, (int, float)) and self.mu > 0 and math.isfinite(self.mu)):
             raise PlanningError(f"OrderingQP.mu: expected a finite value > 0, got {self.mu!r}")
-        for name in ("full_arcs_limit", "candidate_units"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-                raise PlanningError(f"OrderingQP.{name}: expected an integer >= 1, got {value!r}")
+        if self.arcs is None:
+            u, v = np.nonzero(arc_mask(n_nodes))
+            arcs = np.column_stack([u, v])
+        else:
+            arcs = np.unique(np.asarray(self.arcs, dtype=np.int64).reshape(-1, 2), axis=0)
+            units = node_units(n_nodes)
+            if arcs.size and (arcs.min() < 0 or arcs.max() >= n_nodes or np.any(units[arcs[:, 0]] == units[arcs[:, 1]])):
+                raise PlanningError(f"OrderingQP.arcs: expected pairs of nodes 0..{n_nodes - 1} of different units")
+        subtours = np.zeros((0, n_nodes), dtype=bool) if self.subtours is None else np.asarray(self.subtours, dtype=bool)
+        if subtours.ndim != 2 or subtours.shape[1] != n_nodes:
+            raise PlanningError(f"OrderingQP.subtours: expected (K, {n_nodes}) bool, got shape {subtours.shape}")
+        for name, arr in (("arcs", arcs), ("subtours", subtours)):
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
 
     @property
     def n(self) -> int:
@@ -207,29 +284,6 @@ class OrderingQP:
         c = self.cost[arc_mask(self.cost.shape[0])]
         c = c[c > 0]
         return float(c.mean()) if c.size else 1.0
-
-    @cached_property
-    def arcs(self) -> np.ndarray:
-        """``(m, 2)`` int: the QP's arcs ``(u, v)`` (section 5), in row-major order."""
-        n_nodes = self.cost.shape[0]
-        mask = arc_mask(n_nodes)
-        if self.n > self.full_arcs_limit:
-            units = node_units(n_nodes)
-            n_units = self.n + 1
-            # cheapest connection between units, then each unit's nearest units (both ways)
-            unit_cost = np.full((n_units, n_units), np.inf)
-            np.minimum.at(unit_cost, (units[:, None].repeat(n_nodes, 1), units[None, :].repeat(n_nodes, 0)),
-                          np.where(mask, self.cost + self.cost.T, np.inf))
-            np.fill_diagonal(unit_cost, np.inf)
-            k = min(self.candidate_units, n_units - 1)
-            near = np.argsort(unit_cost[1:, 1:], axis=1, kind="stable")[:, :k] + 1
-            keep_units = np.zeros((n_units, n_units), dtype=bool)
-            keep_units[np.repeat(np.arange(1, n_units), k), near.ravel()] = True
-            keep_units |= keep_units.T
-            keep_units[0, :] = keep_units[:, 0] = True
-            mask &= keep_units[units[:, None], units[None, :]]
-        u, v = np.nonzero(mask)
-        return np.column_stack([u, v])
 
     @cached_property
     def _problem(self):
@@ -248,12 +302,15 @@ class OrderingQP:
         pair_id, pair_row = np.unique(lo * n_units + hi, return_inverse=True)
         x = cp.Variable(m)
         c = self.cost[u, v] / self.c_ref
-        constraints = [flow @ x == 0, inflow @ x == 1, x >= 0, x <= 1]  # (4), (5), (6)
+        rows = {"flow": flow @ x == 0, "unit": inflow @ x == 1, "lower": x >= 0, "upper": x <= 1}  # (4), (5), (6)
         if self.n >= 2:
-            cut = sp.csr_matrix((np.ones(m), (pair_row, cols)), shape=(pair_id.size, m))
-            constraints.append(cut @ x <= 1)  # (7)
-        problem = cp.Problem(cp.Minimize(c @ x + 0.5 * self.mu * cp.sum_squares(x)), constraints)
-        return problem, x, constraints, pair_id
+            cut = sp.csr_matrix((np.ones(m), (pair_row.reshape(-1), cols)), shape=(pair_id.size, m))
+            rows["two_cycle"] = cut @ x <= 1  # (7)
+        if self.subtours.shape[0]:
+            leaves = (self.subtours[:, u] & ~self.subtours[:, v]).astype(float)
+            rows["subtour"] = sp.csr_matrix(leaves) @ x >= 1  # (8)
+        problem = cp.Problem(cp.Minimize(c @ x + 0.5 * self.mu * cp.sum_squares(x)), list(rows.values()))
+        return problem, x, rows, pair_id
 
     def build(self) -> "OrderingQP":
         """Build the cvxpy problem (once); returns ``self``."""
@@ -262,7 +319,7 @@ class OrderingQP:
         return self
 
     def solve(self, *, eps: float = 1e-6, max_iter: int = 20000) -> OrderingSolution:
-        """Solve (3)-(7) with OSQP and evaluate the bound (11).
+        """Solve (3)-(8) with OSQP and evaluate the bound (12) over all arcs.
 
         Parameters
         ----------
@@ -284,7 +341,7 @@ class OrderingQP:
         if self.n <= 1:
             return self._trivial()
         cp = _cvxpy()
-        problem, x, constraints, pair_id = self._problem
+        problem, x, rows, pair_id = self._problem
         try:
             problem.solve(solver=cp.OSQP, eps_abs=eps, eps_rel=eps, max_iter=max_iter, polishing=True, warm_start=False)
         except cp.error.SolverError as exc:
@@ -293,29 +350,126 @@ class OrderingQP:
         xs = np.zeros((n_nodes, n_nodes))
         if x.value is not None:
             xs[self.arcs[:, 0], self.arcs[:, 1]] = np.clip(np.asarray(x.value, dtype=float), 0.0, 1.0)
-        bound = -math.inf
-        duals = [con.dual_value for con in constraints]
-        if duals[0] is not None and duals[1] is not None:
+        bound, reduced = -math.inf, np.full((n_nodes, n_nodes), np.nan)
+        if rows["flow"].dual_value is not None and rows["unit"].dual_value is not None:
             n_units = self.n + 1
             nu = np.zeros((n_units, n_units))
-            if len(constraints) > 4 and duals[4] is not None:
-                nu[pair_id // n_units, pair_id % n_units] = np.asarray(duals[4], dtype=float)
-            # cvxpy's Lagrangian is f + y.(A x - b) for A x == b: the flow rows' y is pi of (8),
-            # the unit rows' y is -rho (equation 8 writes rho (1 - in_k))
-            pi, rho = np.asarray(duals[0], dtype=float), -np.asarray(duals[1], dtype=float)
-            bound = lower_bound(self.cost, pi, rho, nu, mu=self.mu, c_ref=self.c_ref)
+            if "two_cycle" in rows and rows["two_cycle"].dual_value is not None:
+                nu[pair_id // n_units, pair_id % n_units] = np.asarray(rows["two_cycle"].dual_value, dtype=float)
+            sigma = np.zeros(self.subtours.shape[0])
+            if "subtour" in rows and rows["subtour"].dual_value is not None:
+                sigma = np.asarray(rows["subtour"].dual_value, dtype=float).reshape(-1)
+            # cvxpy's Lagrangian is f + y.(A x - b) for A x == b: the flow rows' y is pi of (9),
+            # the unit rows' y is -rho (equation 9 writes rho (1 - in_k)); y >= 0 of G x <= 1 and
+            # of D x >= 1 enter as + nu G x and - sigma D x
+            pi, rho = np.asarray(rows["flow"].dual_value, dtype=float), -np.asarray(rows["unit"].dual_value, dtype=float)
+            bound = max(0.0, lower_bound(self.cost, pi, rho, nu, mu=self.mu, c_ref=self.c_ref,
+                                         subtours=self.subtours, sigma=sigma))
+            reduced, _ = reduced_costs(self.cost, pi, rho, nu, self.subtours, sigma, c_ref=self.c_ref)
         value = float(problem.value) if problem.value is not None and np.isfinite(problem.value) else math.nan
-        return OrderingSolution(status, xs, bound, value, int(self.arcs.shape[0]))
+        return OrderingSolution(status, xs, bound, value, int(self.arcs.shape[0]), int(self.subtours.shape[0]), reduced)
 
     def _trivial(self) -> OrderingSolution:
         """``n = 0`` or ``n = 1``: the exact tour (section 5)."""
         n_nodes = self.cost.shape[0]
         xs = np.zeros((n_nodes, n_nodes))
+        nan = np.full((n_nodes, n_nodes), np.nan)
         if self.n == 0:
-            return OrderingSolution("optimal", xs, 0.0, 0.0, 0)
+            return OrderingSolution("optimal", xs, 0.0, 0.0, 0, 0, nan)
         best = 1 if self.cost[0, 1] <= self.cost[0, 2] else 2
         xs[0, best] = xs[best, 0] = 1.0
-        return OrderingSolution("optimal", xs, float(self.cost[0, best]), float(self.cost[0, best] / self.c_ref), 2)
+        return OrderingSolution("optimal", xs, float(self.cost[0, best]), float(self.cost[0, best] / self.c_ref), 2, 0, nan)
+
+
+def violated_subtours(x: np.ndarray, *, thresholds=(1e-6, 0.2, 0.5), tol: float = 1e-3) -> np.ndarray:
+    """Node sets whose rows (8) the fractional successors violate (section 5).
+
+    The candidate sets are the connected components (by units, without the
+    depot's) of the graph of arcs carrying more than each threshold; a set is
+    returned when less than ``1 - tol`` leaves it.
+
+    Returns
+    -------
+    (K, N) bool
+    """
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    n_nodes = x.shape[0]
+    units = node_units(n_nodes)
+    n_units = n_nodes // 2 + 1
+    w = np.zeros((n_units, n_units))
+    np.add.at(w, (units[:, None].repeat(n_nodes, 1), units[None, :].repeat(n_nodes, 0)), x)
+    np.fill_diagonal(w, 0.0)
+    found: dict[bytes, np.ndarray] = {}
+    for t in thresholds:
+        count, label = connected_components(csr_matrix((w + w.T) > t), directed=False)
+        if count == 1:
+            continue
+        for k in range(count):
+            inside = label == k
+            if inside[0]:
+                inside = ~inside  # the side without the depot
+            if not inside.any() or inside.all():
+                continue
+            leaving = float(w[np.ix_(inside, ~inside)].sum())
+            if leaving < 1.0 - tol:
+                found.setdefault(inside.tobytes(), inside[units])
+    return np.array(list(found.values()), dtype=bool).reshape(-1, n_nodes)
+
+
+def relax(cost: np.ndarray, *, mu: float = 0.01, full_arcs_limit: int = 120, candidate_units: int = 10,
+          rounds: int = 8, max_new_arcs: int = 20) -> OrderingSolution:
+    """The relaxation by rounds: solve, price arcs, add violated subtour rows, solve again (section 5).
+
+    Parameters
+    ----------
+    cost : (N, N) float, s
+    mu : float
+    full_arcs_limit : int
+        All arcs when ``n`` is at most this; a candidate set otherwise.
+    candidate_units : int
+        Cheapest other units whose arcs each unit keeps in a candidate set.
+    rounds : int
+        QP solves, at most.
+    max_new_arcs : int
+        Arcs of negative reduced cost added per node and round, at most (the most negative).
+
+    Returns
+    -------
+    OrderingSolution
+        The last round's, with the best bound of all rounds (every one is valid).
+    """
+    c = _check_cost(cost)
+    n_nodes = c.shape[0]
+    n = n_nodes // 2
+    arcs = candidate_arcs(c, candidate_units) if n > full_arcs_limit else None
+    subtours = np.zeros((0, n_nodes), dtype=bool)
+    best, sol = -math.inf, None
+    for k in range(max(int(rounds), 1)):
+        sol = OrderingQP(c, arcs=arcs, subtours=subtours, mu=mu).solve()
+        best = max(best, sol.bound_s)
+        if n <= 1 or sol.status not in ("optimal", "iteration_limit"):
+            break
+        added = False
+        if arcs is not None and np.all(np.isfinite(sol.reduced[arc_mask(n_nodes)])):
+            have = np.zeros((n_nodes, n_nodes), dtype=bool)
+            have[arcs[:, 0], arcs[:, 1]] = True
+            r = np.where(have | ~arc_mask(n_nodes), np.inf, np.nan_to_num(sol.reduced, nan=np.inf))
+            order = np.argsort(r, axis=1, kind="stable")[:, :max_new_arcs]
+            rows = np.repeat(np.arange(n_nodes), order.shape[1])
+            cols = order.ravel()
+            neg = r[rows, cols] < -1e-9
+            if np.any(neg):
+                arcs = np.vstack([arcs, np.column_stack([rows[neg], cols[neg]])])
+                added = True
+        cuts = violated_subtours(sol.x)
+        if cuts.shape[0]:
+            subtours = np.vstack([subtours, cuts])
+            added = True
+        if not added:
+            break
+    return replace(sol, bound_s=best, rounds=k + 1)
 
 
 def _cvxpy():
@@ -489,11 +643,13 @@ class Tour:
     cost_s : float, s
         Transition cost of the path (equation 2).
     bound_s : float, s
-        Lower bound (11); ``-inf`` where the QP gave no multipliers.
+        Lower bound (12); ``-inf`` where the QP gave no multipliers.
     file_order_cost_s : float, s
         Cost of the trajectories in file order, all forwards.
     status : str
-        The QP's status.
+        The QP's status (last round).
+    rounds : int
+        QP solves.
     """
 
     path: np.ndarray
@@ -501,6 +657,7 @@ class Tour:
     bound_s: float
     file_order_cost_s: float
     status: str
+    rounds: int = 1
 
     @property
     def gap(self) -> float | None:
@@ -512,24 +669,24 @@ class Tour:
         return max(0.0, (self.cost_s - self.bound_s) / self.cost_s)
 
 
-def order_nodes(cost: np.ndarray, *, qp: OrderingQP | None = None) -> Tour:
-    """Order trajectories: the QP, rounding, local search from it and from file order (sections 3 to 7).
+def order_nodes(cost: np.ndarray, *, rounds: int = 8, full_arcs_limit: int = 120, candidate_units: int = 10,
+                mu: float = 0.01) -> Tour:
+    """Order trajectories: the relaxation, rounding, local search from it and from file order (sections 3 to 7).
 
     Parameters
     ----------
     cost : (2 n + 1, 2 n + 1) float, s
         Transition costs over nodes (module docstring).
-    qp : OrderingQP, optional
-        The program to use (its ``cost`` must be ``cost``); default options otherwise.
+    rounds, full_arcs_limit, candidate_units, mu
+        As for :func:`relax`.
 
     Returns
     -------
     Tour
     """
-    qp = qp if qp is not None else OrderingQP(cost)
-    c = qp.cost
-    n = qp.n
-    solution = qp.solve()
+    c = _check_cost(cost)
+    n = c.shape[0] // 2
+    solution = relax(c, mu=mu, full_arcs_limit=full_arcs_limit, candidate_units=candidate_units, rounds=rounds)
     file_order = np.r_[0, 1 + 2 * np.arange(n)].astype(np.int64)
     candidates = [local_search(file_order, c)]
     if solution.status in ("optimal", "iteration_limit"):
@@ -537,4 +694,4 @@ def order_nodes(cost: np.ndarray, *, qp: OrderingQP | None = None) -> Tour:
     costs = [path_cost(p, c) for p in candidates]
     best = int(np.argmin(costs))  # first on ties: the QP's tour
     return Tour(candidates[best], costs[best], min(solution.bound_s, costs[best]), path_cost(file_order, c),
-                solution.status)
+                solution.status, solution.rounds)
