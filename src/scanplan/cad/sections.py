@@ -366,9 +366,16 @@ def _split_sections(data: bytes, path: str, notes: _Notes
     records: dict[str, list[str]] = {letter: [] for letter in _SECTIONS}
     first: dict[str, int] = {}
     order = -1
+    # without control characters besides the line ends, a record of exactly 80 columns
+    # needs no _fixed_width; without any non-ASCII byte none needs the column search
+    plain = _CONTROL_RE.search(text.replace("\r\n", "").replace("\n", "")) is None
+    ascii_text = text.isascii()
     for index, raw in enumerate(lines):
         number = index + 1
-        line = _fixed_width(raw, number, path, notes, last=number == len(lines))
+        if plain and (len(raw) == _COLUMNS or (len(raw) == _COLUMNS + 1 and raw[-1] == "\r")):
+            line = raw[:_COLUMNS]
+        else:
+            line = _fixed_width(raw, number, path, notes, last=number == len(lines))
         letter = line[72]
         if letter not in _SECTIONS:
             shown = f"byte 0x{ord(letter):02x}" if ord(letter) > 126 else repr(letter)
@@ -392,7 +399,7 @@ def _split_sections(data: bytes, path: str, notes: _Notes
             first[letter] = number
             order = rank
         limit = {"S": _G_WIDTH, "G": _G_WIDTH, "P": _P_WIDTH}.get(letter, 0)
-        odd = _NON_ASCII_RE.search(line, limit)
+        odd = None if ascii_text else _NON_ASCII_RE.search(line, limit)
         if odd is not None:
             raise IgesError(f"non-ASCII byte 0x{ord(odd.group()):02x} in column "
                             f"{odd.start() + 1}", path=path, section=letter, line=number)
@@ -543,13 +550,64 @@ def _read_record(text: str, start: int, pdelim: str, rdelim: str, locator: _Loca
         index = end + 1
 
 
+_NUMBER_FIELD = r" *(?:[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[EeDd][+-]?[0-9]+)?)? *"  # blank, _INT_RE or _REAL_RE
+_RECORD_PATTERNS: dict[str, re.Pattern] = {}
+
+
+def _record_pattern(pdelim: str) -> re.Pattern:
+    """A record body of number fields (or blanks) separated by ``pdelim``, as one pattern."""
+    pattern = _RECORD_PATTERNS.get(pdelim)
+    if pattern is None:
+        pattern = re.compile(f"{_NUMBER_FIELD}(?:{re.escape(pdelim)}{_NUMBER_FIELD})*")
+        _RECORD_PATTERNS[pdelim] = pattern
+    return pattern
+
+
 def _fast_record(text: str, pdelim: str, rdelim: str) -> list | None:
-    """The parameters of a record without Hollerith strings, or None to take the slow path."""
+    """The parameters of a record without Hollerith strings, or None to take the slow path.
+
+    One pattern match checks that every field is blank, an integer (``_INT_RE``) or a
+    real (``_REAL_RE``); the fields are then converted as :func:`_number` does: an
+    integer token to int, any other to float, a blank to None.  Without blank fields
+    all tokens go through ``float`` at once and the integer ones are converted again.
+    Integers longer than ``_INT_DIGITS`` and reals that overflow are left to the slow
+    path, which names them.
+    """
     head, found, _ = text.partition(rdelim)
-    if not found or "H" in head:
+    if not found or "H" in head or _record_pattern(pdelim).fullmatch(head) is None:
         return None
-    values = [_number(token) for token in head.split(pdelim)]
-    return None if any(value is _BAD for value in values) else values
+    tokens = head.translate(_D_TO_E).split(pdelim)
+    try:
+        floats = list(map(float, tokens))  # float() skips the spaces around a number
+    except ValueError:  # a blank field
+        return _field_by_field(tokens)
+    if not math.isfinite(sum(floats)):
+        return _field_by_field(tokens)
+    values = [
+        f if ("." in tok or "E" in tok or "e" in tok) else (int(tok) if len(tok) <= _INT_DIGITS else _BAD)
+        for tok, f in zip(tokens, floats)
+    ]
+    return _field_by_field(tokens) if _BAD in values else values
+
+
+def _field_by_field(tokens: list[str]) -> list | None:
+    """Matched number fields (``D`` exponents already written ``E``) one by one; None on a bad one."""
+    values: list = []
+    append = values.append
+    for token in tokens:
+        token = token.strip(" ")
+        if not token:
+            append(None)
+        elif token.isdigit() or (token[1:].isdigit() and token[0] in "+-"):
+            if len(token.lstrip("+-")) > _INT_DIGITS:
+                return None
+            append(int(token))
+        else:
+            value = float(token)
+            if not math.isfinite(value):
+                return None
+            append(value)
+    return values
 
 
 def _parse_global(lines: list[str], first_line: int, path: str,
