@@ -1,0 +1,50 @@
+"""The comparison orders both plans before carrying them out; scan time is the ordered tour's."""
+
+from __future__ import annotations
+
+import warnings
+
+import pytest
+
+from scanplan.cad.part import load_part
+from scanplan.comparison import carry_out, compare
+from scanplan.evaluation import model_index
+from scanplan.planning.options import PlanOptions
+from scanplan.planning.part import plan_part
+from scanplan.sensor import load_sensor
+from scanplan.simulation import scan_time_s
+
+SENSOR = load_sensor("nrcc")
+
+
+@pytest.fixture(scope="module")
+def part():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return load_part("data/parts/BoredCube.igs")
+
+
+def test_compare_orders_both_plans(part):
+    result = compare(part, SENSOR, seed=0)
+    for outcome in (result.strategy, result.baseline):
+        seq = outcome.plan.sequence
+        assert seq is not None
+        # the time of the viewpoints in the order carried out, recomputed by the simulation's estimate
+        assert outcome.scan_time_s == pytest.approx(scan_time_s(outcome.plan, SENSOR), rel=1e-9)
+        assert outcome.scan_time_s <= outcome.file_order_scan_time_s + 1e-9
+        summary = outcome.summary()
+        assert summary["scan_time_s"] == outcome.scan_time_s and summary["travel_mm"] == seq["travel_mm"]
+    assert result.ratio == pytest.approx(result.strategy.evaluation.overall.mean_mm / result.baseline.evaluation.overall.mean_mm)
+
+
+def test_carry_out_in_file_order(part):
+    plan = plan_part(part, SENSOR, PlanOptions())
+    mesh = part.tessellate(1e-3 * part.diagonal_mm)
+    index = model_index(part.faces, mesh)
+    kept_order = carry_out(plan, part, SENSOR, part_mesh=mesh, index=index, order=False)
+    assert kept_order.plan is plan and kept_order.scan_time_s == scan_time_s(plan, SENSOR)
+    ordered = carry_out(plan, part, SENSOR, part_mesh=mesh, index=index)
+    assert len(ordered.plan.viewpoints) == len(plan.viewpoints)
+    assert ordered.scan_time_s <= kept_order.scan_time_s
+    # the same scans, so about the same points, and the same faces covered
+    assert ordered.evaluation.overall.coverage == pytest.approx(kept_order.evaluation.overall.coverage, abs=0.02)
