@@ -38,7 +38,8 @@ from _results import write_section  # noqa: E402
 
 from scanplan.cad.part import load_part  # noqa: E402
 from scanplan.formulations.occlusion_cuts import free_viewpoint  # noqa: E402
-from scanplan.formulations.viewpoint_nlp import Reach, ViewpointNLP  # noqa: E402
+from scanplan.formulations.viewpoint_data import Reach  # noqa: E402
+from scanplan.formulations.viewpoint_nlp import ViewpointNLP  # noqa: E402
 from scanplan.frames import viewpoint_frames  # noqa: E402
 from scanplan.planning.moves import plan_moves  # noqa: E402
 from scanplan.planning.options import PlanOptions  # noqa: E402

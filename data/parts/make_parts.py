@@ -25,7 +25,7 @@ points out of the material; the files are byte-for-byte reproducible.
     cut-out of radius 30 in its right edge and a circular hole of radius 18;
     vertical ruled walls down to the plane z = 0 along every boundary piece (13
     faces in all), and a flat bottom.  The walls' top edges are the exact images of the
-    trim curves on the top surface (:func:`scanplan.cad.writer.curve_on_surface`),
+    trim curves on the top surface (:func:`scanplan.geometry.composition.curve_on_surface`),
     so the faces close up exactly.
 """
 
@@ -37,8 +37,9 @@ from pathlib import Path
 
 import numpy as np
 
-from scanplan.cad.writer import TrimmedFace, curve_on_surface, write_iges
+from scanplan.cad.writer import TrimmedFace, write_iges
 from scanplan.errors import GeometryError
+from scanplan.geometry.composition import curve_on_surface
 from scanplan.geometry.nurbs import NurbsCurve, NurbsSurface
 from scanplan.geometry.refine import elevate_degree, reverse_curve
 

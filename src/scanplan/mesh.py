@@ -180,7 +180,7 @@ def tessellate_face(surface: NurbsSurface, domain: TrimmedDomain, tolerance_mm: 
     -------
     FaceMesh
     """
-    from scanplan.geometry.triangulate import triangulate_face
+    from scanplan.geometry.face_triangulation import triangulate_face
 
     if not isinstance(surface, NurbsSurface):
         raise GeometryError(f"tessellate_face: expected a NurbsSurface, got {type(surface).__name__}")

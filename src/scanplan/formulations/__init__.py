@@ -5,15 +5,8 @@ The modules import CasADi only when a program is built, so importing this
 package stays cheap.
 """
 
-from scanplan.formulations.viewpoint_nlp import (
-    Cut,
-    HalfSpaceCut,
-    PointClearanceCut,
-    Reach,
-    Solution,
-    ViewpointNLP,
-    normal_offset_pose,
-)
+from scanplan.formulations.viewpoint_data import Cut, HalfSpaceCut, PointClearanceCut, Reach, Solution
+from scanplan.formulations.viewpoint_nlp import ViewpointNLP, normal_offset_pose
 
 __all__ = [
     "Cut",

@@ -25,17 +25,16 @@ from typing import ClassVar
 import numpy as np
 
 from scanplan.errors import PlanningError
-from scanplan.formulations.viewpoint_nlp import (
+from scanplan.formulations.viewpoint_data import (
     Cut,
     HalfSpaceCut,
     PointClearanceCut,
     Reach,
     Solution,
-    ViewpointNLP,
     _positive,
     _vec3,
-    normal_offset_pose,
 )
+from scanplan.formulations.viewpoint_nlp import ViewpointNLP, normal_offset_pose
 from scanplan.frames import poses_from_frames, viewpoint_frames
 from scanplan.visibility.scene import Scene, head_boxes
 from scanplan.visibility.sightlines import ViewCheck, check_view, sight_segments, sightlines

@@ -167,7 +167,8 @@ def face_bbox(surface: NurbsSurface, domain: TrimmedDomain, tolerance_mm: float)
         ``[xmin, ymin, zmin, xmax, ymax, zmax]``.
     """
     from scanplan.geometry.nurbs import surface_points
-    from scanplan.geometry.triangulate import bisect_triangles, chordal_deviation, triangulate_face
+    from scanplan.geometry.face_triangulation import chordal_deviation, triangulate_face
+    from scanplan.geometry.triangulate import bisect_triangles
 
     _check(surface, domain)
     tol = _check_positive(tolerance_mm, "tolerance_mm")
@@ -224,7 +225,8 @@ def _area_cells(
     cells : (k, 3, 2) float
     integrals : (k,) float, mm^2
     """
-    from scanplan.geometry.triangulate import surface_metric, triangulate_domain
+    from scanplan.geometry.face_triangulation import surface_metric
+    from scanplan.geometry.triangulate import triangulate_domain
 
     metric = surface_metric(surface, domain)
     scale = np.maximum(metric.first, 1e-12 * max(float(metric.first.max()), 1e-300))

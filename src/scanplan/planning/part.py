@@ -18,7 +18,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from scanplan.errors import GeometryError, PlanningError
-from scanplan.formulations.viewpoint_nlp import Reach
+from scanplan.formulations.viewpoint_data import Reach
 from scanplan.frames import viewpoint_frames
 from scanplan.plan import FaceSummary, Plan, Trajectory, Uncovered, Viewpoint, _opt, _r
 from scanplan.planning.options import PlanOptions

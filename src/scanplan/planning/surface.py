@@ -29,7 +29,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy import ndimage
 
-from scanplan.formulations.viewpoint_nlp import Reach, ViewpointNLP
+from scanplan.formulations.viewpoint_data import Reach
+from scanplan.formulations.viewpoint_nlp import ViewpointNLP
 from scanplan.geometry.nurbs import surface_derivatives, surface_normals
 from scanplan.planning.bitmap import FaceBitmap, face_bitmap, mask_outlines
 from scanplan.planning.options import PlanOptions
