@@ -152,8 +152,14 @@ ax.set_ylabel("viewpoints")
 ax.legend()
 plt.show()
 print(f"{mean_um.size} of {len(plan.viewpoints)} viewpoints measure some area best")
+above = sorted({vp.face_id for vp in plan.viewpoints
+                if vp.mean_sigma_mm is not None and vp.mean_sigma_mm > options.accuracy_sigma_mm})
+print("faces of the viewpoints whose mean is above the specification:", above)
 
 # %% [markdown]
+# Most viewpoints sit just above the sensor's floor; those whose mean is above
+# the specification belong to the concave walls found above.
+#
 # `scanplan.plotting.plot_plan` draws the part's tessellation with every
 # viewpoint and a short piece of its beam, one colour per trajectory (compare
 # the paper's Figures 8 and 12 (c)).
