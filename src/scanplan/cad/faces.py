@@ -24,7 +24,7 @@ from scanplan.cad.surfaces import decode_surface
 from scanplan.cad.topology import FaceRef, _int
 from scanplan.cad.transforms import entity_transform
 from scanplan.errors import GeometryError, IgesError
-from scanplan.geometry.discretize import adaptive_parameters
+from scanplan.geometry.discretize import adaptive_parameters_many
 from scanplan.geometry.nurbs import NurbsCurve, NurbsSurface, curve_points
 from scanplan.geometry.trim import TrimmedDomain, polygon_signed_area
 
@@ -63,45 +63,76 @@ class _Piece:
     uv: np.ndarray  # (k, 2)
 
 
+def _breaks(c: NurbsCurve) -> np.ndarray:
+    """The domain ends and the knots inside: parameters every polyline of ``c`` keeps."""
+    t0, t1 = c.domain
+    return np.concatenate([[t0], c.knots[(c.knots > t0) & (c.knots < t1)], [t1]])
+
+
+def _by_curve(curves: list[NurbsCurve], t: np.ndarray, owner: np.ndarray, dim: int) -> np.ndarray:
+    """Points ``curves[owner[i]](t[i])`` (first ``dim`` coordinates), one evaluation per curve."""
+    out = np.empty((t.size, dim))
+    for i in np.unique(owner):
+        sel = owner == i
+        out[sel] = curve_points(curves[i], t[sel])[:, :dim]
+    return out
+
+
 def _discretize_model_curve(curves: list[NurbsCurve], tolerance: float) -> list[np.ndarray]:
-    """Polylines within the tolerance, one per curve."""
-    parts = []
-    for c in curves:
-        t0, t1 = c.domain
-        knots = c.knots[(c.knots > t0) & (c.knots < t1)]
-        t = adaptive_parameters(lambda s, c=c: curve_points(c, s), np.concatenate([[t0], knots, [t1]]), tolerance)
-        parts.append(curve_points(c, t))
-    return parts
+    """Polylines within the tolerance, one per curve (all curves refined together)."""
+    dims = {c.dim for c in curves}
+    if len(dims) > 1:  # tolerances are measured in each curve's own space
+        return [p for c in curves for p in _discretize_model_curve([c], tolerance)]
+    if not curves:
+        return []
+    dim = dims.pop()
+    ts = adaptive_parameters_many(
+        lambda s, owner: _by_curve(curves, s, owner, dim), [_breaks(c) for c in curves], tolerance
+    )
+    return [curve_points(c, t) for c, t in zip(curves, ts)]
 
 
 def _discretize_parameter_curve(curves: list[NurbsCurve], sdef, tolerance: float) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Model-space and analytic-parameter polylines within the tolerance, one per curve."""
+    """Model-space and analytic-parameter polylines within the tolerance, one per curve.
+
+    The curves are refined together: each round maps all their new parameters to
+    the surface in one call.
+    """
+    if not curves:
+        return []
+
+    def to_model(s, owner):
+        return sdef.points(sdef.from_iges_parameters(_by_curve(curves, s, owner, 2)))
+
+    ts = adaptive_parameters_many(to_model, [_breaks(c) for c in curves], tolerance)
     out = []
-    for c in curves:
-        t0, t1 = c.domain
-        knots = c.knots[(c.knots > t0) & (c.knots < t1)]
-
-        def to_model(s, c=c):
-            return sdef.points(sdef.from_iges_parameters(curve_points(c, s)[:, :2]))
-
-        t = adaptive_parameters(to_model, np.concatenate([[t0], knots, [t1]]), tolerance)
+    for c, t in zip(curves, ts):
         uv = sdef.from_iges_parameters(curve_points(c, t)[:, :2])
         out.append((sdef.points(uv), uv))
     return out
 
 
-def _model_pieces(iges: IgesFile, de: int, sdef, tolerance: float, reverse: bool = False) -> list[_Piece]:
-    """One piece per model-space curve of an entity (composites give several)."""
+def _model_polylines(iges: IgesFile, de: int, tolerance: float, reverse: bool = False) -> list[np.ndarray]:
+    """One model-space polyline per curve of an entity (composites give several), in loop order."""
     curves = decode_curve(iges, de)
     parts = [xyz for xyz in _discretize_model_curve(curves, tolerance) if xyz.shape[0] >= 2]
     if reverse:
         parts = [xyz[::-1] for xyz in parts[::-1]]
+    return parts
+
+
+def _project_polylines(parts: list[np.ndarray], sdef) -> list[_Piece]:
+    """Pieces of model-space polylines, with one projection call for all their points."""
     if not parts:
         return []
-    # one projection call for all the curves' points
     uv = sdef.analytic_parameters(np.vstack(parts))
     bounds = np.cumsum([0] + [xyz.shape[0] for xyz in parts])
     return [_Piece(xyz, uv[a:b]) for xyz, a, b in zip(parts, bounds[:-1], bounds[1:])]
+
+
+def _model_pieces(iges: IgesFile, de: int, sdef, tolerance: float, reverse: bool = False) -> list[_Piece]:
+    """One piece per model-space curve of an entity (composites give several)."""
+    return _project_polylines(_model_polylines(iges, de, tolerance, reverse), sdef)
 
 
 def _param_pieces(iges: IgesFile, de: int, sdef, tolerance: float, reverse: bool = False) -> list[_Piece]:
@@ -206,7 +237,7 @@ def _loop_508(iges: IgesFile, de: int, sdef, tolerance: float) -> list[_Piece]:
     """Pieces of a 508 loop (IGES 5.3, 4.148); edges from 504 edge lists."""
     p = iges.parameters[de]
     n = _int(p[0])
-    pieces = []
+    parts: list[np.ndarray] = []
     k = 1
     for _ in range(n):
         etype, edge_list, index, orient, m = (_int(p[k + j]) for j in range(5))
@@ -220,8 +251,8 @@ def _loop_508(iges: IgesFile, de: int, sdef, tolerance: float) -> list[_Piece]:
         if not 1 <= index <= _int(q[0]):
             raise iges.error(f"edge index {index} outside the edge list DE {edge_list}", entity=de)
         curve_de = _int(q[1 + 5 * (index - 1)])
-        pieces.extend(_model_pieces(iges, curve_de, sdef, tolerance, reverse=(orient == 0)))
-    return pieces
+        parts.extend(_model_polylines(iges, curve_de, tolerance, reverse=(orient == 0)))
+    return _project_polylines(parts, sdef)  # the projection maps every point on its own
 
 
 def _chain(pieces: list[_Piece], join_tol: float) -> _Piece:

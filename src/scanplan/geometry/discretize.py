@@ -55,37 +55,102 @@ def adaptive_parameters(
     (n,) float
         Increasing parameters, starting and ending with ``breaks[0]`` and ``breaks[-1]``.
     """
-    breaks = np.unique(np.asarray(breaks, dtype=float))
-    if breaks.size < 2:
+    return adaptive_parameters_many(
+        lambda t, _owner: evaluate(t),
+        [breaks],
+        tolerance,
+        per_interval=per_interval,
+        max_rounds=max_rounds,
+        max_points=max_points,
+    )[0]
+
+
+def adaptive_parameters_many(
+    evaluate: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    breaks: list[np.ndarray],
+    tolerance: float,
+    *,
+    per_interval: int = 4,
+    max_rounds: int = 30,
+    max_points: int = 200_000,
+) -> list[np.ndarray]:
+    """:func:`adaptive_parameters` for several curves at once, one evaluation a round.
+
+    The intervals of all curves are refined together, so that ``evaluate`` is
+    called once per round for every curve that still has intervals to split
+    instead of once per curve and round.  Each curve's parameters are those that
+    :func:`adaptive_parameters` gives it alone, provided ``evaluate`` maps every
+    parameter independently of the others it is called with.
+
+    Parameters
+    ----------
+    evaluate : callable
+        Maps parameters ``(m,)`` and the index of their curve ``(m,)`` int to points
+        ``(m, k)``.
+    breaks : list of (b_i,) float
+        Per curve, increasing parameters that must be kept; at least two each.
+    tolerance : float
+        Largest allowed distance between a curve and its chords, in the units of
+        ``evaluate``.
+    per_interval : int
+        Initial uniform subdivisions of every break interval.
+    max_rounds : int
+        Halving rounds at most.
+    max_points : int
+        Parameters at most per curve.
+
+    Returns
+    -------
+    list of (n_i,) float
+        Per curve, increasing parameters from its first to its last break.
+    """
+    breaks = [np.unique(np.asarray(b, dtype=float)) for b in breaks]
+    if any(b.size < 2 for b in breaks):
         raise GeometryError("adaptive_parameters: a curve needs a parameter range of positive length")
     if not tolerance > 0:
         raise GeometryError(f"adaptive_parameters: tolerance must be > 0, got {tolerance}")
+    k = len(breaks)
+    if k == 0:
+        return []
     fractions = np.arange(per_interval) / per_interval
-    t = (breaks[:-1, None] + np.diff(breaks)[:, None] * fractions[None, :]).ravel()
-    t = np.append(t, breaks[-1])
-    # open intervals: start and end parameters and points
-    a, b = t[:-1], t[1:]
-    pts = np.asarray(evaluate(t), dtype=float)
-    pa, pb = pts[:-1], pts[1:]
-    accepted = [t]
-    total = t.size
+    starts = [np.append((b[:-1, None] + np.diff(b)[:, None] * fractions[None, :]).ravel(), b[-1]) for b in breaks]
+    t = np.concatenate(starts)
+    sizes = np.array([s.size for s in starts])
+    owner_t = np.repeat(np.arange(k), sizes)
+    pts = np.asarray(evaluate(t, owner_t), dtype=float)
+    # open intervals (start and end parameters and points) of all curves; no interval
+    # joins the last point of one curve to the first of the next
+    inner = np.ones(t.size, dtype=bool)
+    inner[np.cumsum(sizes) - 1] = False
+    inner = inner[:-1]
+    a, b = t[:-1][inner], t[1:][inner]
+    pa, pb = pts[:-1][inner], pts[1:][inner]
+    owner = owner_t[:-1][inner]
+    accepted_t, accepted_owner = [t], [owner_t]
+    total = sizes.copy()
     for _ in range(max_rounds):
         if a.size == 0:
             break
         tp = a[None, :] + (b - a)[None, :] * _PROBES[:, None]  # (3, m)
-        pp = np.asarray(evaluate(tp.ravel()), dtype=float).reshape(3, a.size, -1)
+        pp = np.asarray(evaluate(tp.ravel(), np.tile(owner, 3)), dtype=float).reshape(3, a.size, -1)
         split = _deviation(pa, pb, pp) > tolerance
         if not np.any(split):
             break
         mid = tp[1, split]
         pm = pp[1, split]
-        total += mid.size
-        if total > max_points:
+        mid_owner = owner[split]
+        total += np.bincount(mid_owner, minlength=k)
+        if np.any(total > max_points):
             raise GeometryError(
                 f"adaptive_parameters: more than {max_points} points needed for tolerance {tolerance:g}"
             )
-        accepted.append(mid)
+        accepted_t.append(mid)
+        accepted_owner.append(mid_owner)
         a = np.concatenate([a[split], mid])
         b = np.concatenate([mid, b[split]])
         pa, pb = np.concatenate([pa[split], pm]), np.concatenate([pm, pb[split]])
-    return np.unique(np.concatenate(accepted))
+        owner = np.concatenate([mid_owner, mid_owner])
+    all_t, all_owner = np.concatenate(accepted_t), np.concatenate(accepted_owner)
+    if k == 1:
+        return [np.unique(all_t)]
+    return [np.unique(all_t[all_owner == i]) for i in range(k)]
