@@ -484,7 +484,7 @@ def _curve_ders(curve: NurbsCurve, t: np.ndarray, order: int) -> np.ndarray:
     first, nders = _basis(curve.knots, p, t, order, curve._limits)
     columns = curve._pw_columns  # (dim + 1, n)
     # all p + 1 control columns of every parameter in one gather: (dim + 1, p + 1, m)
-    gathered = columns[:, first[None, :] + np.arange(p + 1)[:, None]]
+    gathered = columns.take(first[None, :] + np.arange(p + 1)[:, None], axis=1)
     aw = nders[:, 0, None, :] * gathered[None, :, 0]
     for a in range(1, p + 1):
         aw += nders[:, a, None, :] * gathered[None, :, a]
@@ -514,15 +514,20 @@ def curve_points(curve: NurbsCurve, t: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------------------
 
 
-def _rational_surface(aw: np.ndarray) -> np.ndarray:
+def _rational_surface(aw: np.ndarray, total: int | None = None) -> np.ndarray:
     """Algorithm A4.4: homogeneous derivatives (K + 1, L + 1, 4, ...) to (K + 1, L + 1, 3, ...).
 
-    Every ``(k, l)`` with ``k <= K`` and ``l <= L`` is filled, mixed orders included.
+    Every ``(k, l)`` with ``k <= K`` and ``l <= L`` is filled, mixed orders included;
+    with ``total``, only those with ``k + l <= total`` (they do not depend on the
+    others) and the rest are NaN.
     """
     a, w = aw[:, :, :-1], aw[:, :, -1:]
     skl = np.empty(a.shape)
     for k in range(aw.shape[0]):
         for l in range(aw.shape[1]):
+            if total is not None and k + l > total:
+                skl[k, l] = np.nan
+                continue
             val = a[k, l].copy()
             for j in range(1, l + 1):
                 val -= comb(l, j) * w[0, j] * skl[k, l - j]
@@ -534,11 +539,17 @@ def _rational_surface(aw: np.ndarray) -> np.ndarray:
     return skl
 
 
-def _surface_ders(surface: NurbsSurface, u: np.ndarray, v: np.ndarray, order: int) -> np.ndarray:
-    """A3.6 on ``Pw`` and A4.4 for scattered (u, v): (m, order + 1, order + 1, 3)."""
+def _surface_ders(
+    surface: NurbsSurface, u: np.ndarray, v: np.ndarray, order: int, total: int | None = None
+) -> np.ndarray:
+    """A3.6 on ``Pw`` and A4.4 for scattered (u, v): (m, order + 1, order + 1, 3).
+
+    With ``total`` only the derivatives with ``k + l <= total`` are computed (the
+    others are NaN).
+    """
     if u.size > _CHUNK:  # blocks that stay in cache, and bounded memory
         starts = range(0, u.size, _CHUNK)
-        blocks = [_surface_ders(surface, u[i : i + _CHUNK], v[i : i + _CHUNK], order) for i in starts]
+        blocks = [_surface_ders(surface, u[i : i + _CHUNK], v[i : i + _CHUNK], order, total) for i in starts]
         return np.concatenate(blocks)
     p, q = surface.degree_u, surface.degree_v
     limits_u, limits_v = surface._limits
@@ -548,7 +559,7 @@ def _surface_ders(surface: NurbsSurface, u: np.ndarray, v: np.ndarray, order: in
     columns = surface._pw_columns  # (4, n_u n_v)
     # the (p + 1) x (q + 1) control columns of every parameter pair in one gather: (4, p + 1, q + 1, m)
     start = (iu[None, :] + np.arange(p + 1)[:, None]) * n_v + iv[None, :]
-    gathered = columns[:, start[:, None, :] + np.arange(q + 1)[None, :, None]]
+    gathered = columns.take(start[:, None, :] + np.arange(q + 1)[None, :, None], axis=1)
     # rows[k, c, a] = sum_b N_b^(k)(v) Pw[a, b]: the inner sum of A3.6, b in order
     rows = nv[:, 0, None, None, :] * gathered[None, :, :, 0]  # (L + 1, 4, p + 1, m)
     for b in range(1, q + 1):
@@ -558,7 +569,7 @@ def _surface_ders(surface: NurbsSurface, u: np.ndarray, v: np.ndarray, order: in
         aw += nu[:, a, None, None, :] * rows[None, :, :, a]
     if order == 0:
         return np.ascontiguousarray((aw[0, 0, :3] / aw[0, 0, 3:]).T)[:, None, None, :]
-    return np.ascontiguousarray(np.moveaxis(_rational_surface(aw), -1, 0))
+    return np.ascontiguousarray(np.moveaxis(_rational_surface(aw, total), -1, 0))
 
 
 def surface_derivatives(surface: NurbsSurface, u: np.ndarray, v: np.ndarray, order: int = 1) -> np.ndarray:
@@ -706,7 +717,7 @@ def _limit_normals(surface: NurbsSurface, u: np.ndarray, v: np.ndarray) -> np.nd
     centre = (np.abs(du) < 1e-12 * (u1 - u0)) & (np.abs(dv) < 1e-12 * (v1 - v0))
     du = np.where(centre, 0.5 * (u1 - u0), du)
     dv = np.where(centre, 0.5 * (v1 - v0), dv)
-    d = _surface_ders(surface, u, v, 2)
+    d = _surface_ders(surface, u, v, 2, total=2)
     su, sv, suu, suv, svv = d[:, 1, 0], d[:, 0, 1], d[:, 2, 0], d[:, 1, 1], d[:, 0, 2]
     first = du[:, None] * (np.cross(suu, sv) + np.cross(su, suv)) + dv[:, None] * (
         np.cross(suv, sv) + np.cross(su, svv)

@@ -308,7 +308,7 @@ def closest_point_on_surface(
         seeds = np.stack([gu[near // gv.size], gv[near % gv.size]], axis=-1).reshape(-1, 2)
 
     def evaluate(uv: np.ndarray, order: int):
-        d = _surface_ders(surface, uv[:, 0], uv[:, 1], order)
+        d = _surface_ders(surface, uv[:, 0], uv[:, 1], order, total=order)  # no S_uuv, S_uvv, S_uuvv
         if order == 0:
             return d[:, 0, 0]
         jac = np.stack([d[:, 1, 0], d[:, 0, 1]], axis=1)
