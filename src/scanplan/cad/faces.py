@@ -307,12 +307,23 @@ def _fix_singular(sdef, uv: np.ndarray, scale: float) -> np.ndarray:
     At a pole one analytic parameter is undetermined; the point is replaced by two
     points carrying the previous and the next well-defined value of that parameter.
     """
+    steps = []
     for axis in (0, 1):
-        span = _axis_span(sdef, axis, uv)
-        h = 1e-6 * span
         du = np.zeros(2)
-        du[axis] = h
-        moved = np.linalg.norm(sdef.points(uv + du) - sdef.points(uv - du), axis=1)
+        du[axis] = 1e-6 * _axis_span(sdef, axis, uv)
+        steps.append(du)
+    # both directions' probes in one evaluation (the surface maps every point on its own)
+    n0 = uv.shape[0]
+    probes = sdef.points(np.vstack([uv + steps[0], uv - steps[0], uv + steps[1], uv - steps[1]]))
+    for axis in (0, 1):
+        if uv.shape[0] == n0:  # the loop is as probed
+            plus = probes[2 * axis * n0 : (2 * axis + 1) * n0]
+            minus = probes[(2 * axis + 1) * n0 : (2 * axis + 2) * n0]
+        else:  # points were spread along a pole line in u
+            du = np.zeros(2)
+            du[axis] = 1e-6 * _axis_span(sdef, axis, uv)
+            plus, minus = sdef.points(uv + du), sdef.points(uv - du)
+        moved = np.linalg.norm(plus - minus, axis=1)
         singular = moved < 1e-9 * scale
         if not np.any(singular) or np.all(singular):
             continue
@@ -639,10 +650,12 @@ def _closed_periods(sdef) -> object:
         last = np.stack([np.full(9, b[2 * axis + 1]), o], 1)
         if axis == 1:
             first, last = first[:, ::-1], last[:, ::-1]
-        pf, pl = sdef.points(first), sdef.points(last)
-        pts_all.append((axis, pf, pl))
+        pts_all.append((axis, first, last))
     if not pts_all:
         return sdef
+    # all edges' samples in one evaluation (the surface maps every point on its own)
+    mapped = sdef.points(np.vstack([np.vstack([a, c]) for _, a, c in pts_all])).reshape(len(pts_all), 2, 9, 3)
+    pts_all = [(axis, pair[0], pair[1]) for (axis, _, _), pair in zip(pts_all, mapped)]
     scale = _scale(np.vstack([np.vstack([a, c]) for _, a, c in pts_all]))
     for axis, pf, pl in pts_all:
         closed[axis] = bool(np.linalg.norm(pf - pl, axis=1).max() <= 1e-7 * scale)
