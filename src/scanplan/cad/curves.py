@@ -322,6 +322,36 @@ def _expect(iges: IgesFile, de: int, entity_type: int) -> None:
 
 
 def _decode(iges: IgesFile, de: int, stack: tuple[int, ...]) -> IgesCurve:
+    """Decode once per file (:attr:`IgesFile.decoded`), repeating the decoder's warnings on every call.
+
+    Failures are not kept: they are raised again, from scratch, each time.  A kept
+    curve decoded without a cycle, so ``stack`` (the composites being decoded,
+    for cycle detection) cannot meet it again.
+    """
+    memo = iges.decoded
+    key = ("curve", de)
+    if key in memo:
+        curve, notes = memo[key]
+    else:
+        failure = None
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            try:
+                curve = _decode_entity(iges, de, stack)
+            except Exception as exc:  # raised again below, after the decoder's warnings
+                failure = exc
+        notes = tuple((w.message, w.category) for w in caught)
+        if failure is not None:
+            for message, category in notes:
+                warnings.warn(message, category, stacklevel=3)
+            raise failure
+        memo[key] = (curve, notes)
+    for message, category in notes:
+        warnings.warn(message, category, stacklevel=3)
+    return curve
+
+
+def _decode_entity(iges: IgesFile, de: int, stack: tuple[int, ...]) -> IgesCurve:
     entry = iges.entries.get(de)
     if entry is None:
         raise iges.error(f"curve pointer {de} names no directory entry")

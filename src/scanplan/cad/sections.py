@@ -188,6 +188,15 @@ class IgesFile:
     parameters: dict[int, tuple]
     parameter_lines: dict[int, int]
 
+    @cached_property
+    def decoded(self) -> dict:
+        """Memo of decoded entities, filled by the decoders (:mod:`scanplan.cad.curves`).
+
+        Keys are ``(kind, DE number)``; an entity is decoded from the immutable
+        parameters once per file, however many faces and passes ask for it.
+        """
+        return {}
+
     def error(self, message: str, entity: int | None = None) -> IgesError:
         """An :class:`IgesError` located in this file, for the caller to raise.
 
