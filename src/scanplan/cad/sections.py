@@ -727,6 +727,8 @@ def _field_int(field: str, name: str, path: str, line: int, entity: int) -> int:
     text = field.strip(" ")
     if not text:
         return 0
+    if text.isdigit() and text.isascii():  # the common case, without the pattern
+        return int(text)
     if not _INT_RE.fullmatch(text):
         raise IgesError(f"directory field {name} should be an integer, got {field!r}",
                         path=path, section="D", line=line, entity=entity)

@@ -25,6 +25,10 @@ from scanplan.geometry.nurbs import (
 __all__ = ["closest_point_on_surface", "closest_point_on_curve"]
 
 _SEEDS = 3  # best grid samples each projection starts from
+#: k-d tree of the seed samples: built once per call for a few queries, so built the quick way
+#: (sliding midpoint, plain nodes, larger leaves); it finds the same nearest distances, though
+#: samples equally near a query point may come in another order
+_TREE = {"balanced_tree": False, "compact_nodes": False, "leafsize": 64}
 
 
 def _query_points(points: np.ndarray, dim: int, what: str) -> np.ndarray:
@@ -301,7 +305,7 @@ def closest_point_on_surface(
         if not np.all(np.isfinite(samples)):
             raise GeometryError("closest_point_on_surface: the surface overflows (non-finite sample points)")
         k = min(_SEEDS, samples.shape[0])
-        _, near = cKDTree(samples).query(pts, k=k)
+        _, near = cKDTree(samples, **_TREE).query(pts, k=k)
         near = np.asarray(near).reshape(m, k)
         if np.any(near >= samples.shape[0]):
             raise GeometryError("closest_point_on_surface: distances overflow (coordinates too large)")
@@ -383,7 +387,7 @@ def closest_point_on_curve(
         samples = curve_points(curve, grid)
         if not np.all(np.isfinite(samples)):
             raise GeometryError("closest_point_on_curve: the curve overflows (non-finite sample points)")
-        _, near = cKDTree(samples).query(pts, k=k)
+        _, near = cKDTree(samples, **_TREE).query(pts, k=k)
         near = np.asarray(near).reshape(-1)
         if np.any(near >= samples.shape[0]):
             raise GeometryError("closest_point_on_curve: distances overflow (coordinates too large)")
