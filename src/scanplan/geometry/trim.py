@@ -19,7 +19,7 @@ def polygon_signed_area(loop: np.ndarray) -> float:
         Vertices; the closing edge from the last vertex back to the first is implied.
     """
     x, y = loop[:, 0], loop[:, 1]
-    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+    return 0.5 * float(np.dot(x, np.concatenate((y[1:], y[:1]))) - np.dot(np.concatenate((x[1:], x[:1])), y))
 
 
 def points_in_loops(uv: np.ndarray, loops: tuple[np.ndarray, ...]) -> np.ndarray:
@@ -134,14 +134,17 @@ def _clean_loop(loop: np.ndarray, what: str) -> np.ndarray:
         raise GeometryError(f"{what}: non-finite uv coordinates")
     # drop consecutive vertices closer than 1e-10 of the loop's extent, and the closing repeat
     eps = 1e-10 * (float(np.ptp(loop, axis=0).max()) if loop.size else 0.0)
-    keep = np.ones(loop.shape[0], dtype=bool)
-    last = 0
-    for i in range(1, loop.shape[0]):
-        if np.abs(loop[i] - loop[last]).max() <= eps:
-            keep[i] = False
-        else:
-            last = i
-    loop = loop[keep]
+    steps = np.abs(np.diff(loop, axis=0)).max(axis=1) if loop.shape[0] > 1 else np.zeros(0)
+    if np.any(steps <= eps):  # compare each vertex with the last one kept
+        keep = np.ones(loop.shape[0], dtype=bool)
+        last = 0
+        for i in range(1, loop.shape[0]):
+            if np.abs(loop[i] - loop[last]).max() <= eps:
+                keep[i] = False
+            else:
+                last = i
+        loop = loop[keep]
+    # else every vertex is farther than eps from its predecessor, which is kept: all are kept
     while loop.shape[0] > 1 and np.abs(loop[0] - loop[-1]).max() <= eps:
         loop = loop[:-1]
     if loop.shape[0] < 3:
