@@ -19,6 +19,7 @@ from scanplan.geometry.nurbs import (
     basis_function_derivatives,
     curve_derivatives,
     curve_points,
+    curve_points_many,
     find_span,
     surface_derivatives,
     surface_grid_derivatives,
@@ -634,3 +635,28 @@ def test_speed_against_geomdl_10k_scattered_first_derivatives(capsys):
             f"geomdl {1e3 * geomdl_s:.0f} ms ({geomdl_s / np.median(ours_s):.0f}x); "
             f"100 x 100 grid {1e3 * grid_s:.2f} ms"
         )
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_curve_points_many_equals_one_curve_at_a_time(seed):
+    """Several curves of mixed degrees evaluated together give exactly what each gives alone."""
+    rng = np.random.default_rng(seed)
+    curves = [random_curve(rng, 2, max_degree=4) for _ in range(int(rng.integers(1, 6)))]
+    index = rng.integers(0, len(curves), 200)
+    t = rng.uniform(-0.2, 1.2, 200)  # some outside the domains: clamped per curve
+    got = curve_points_many(curves, index, t)
+    for i, c in enumerate(curves):
+        sel = index == i
+        np.testing.assert_array_equal(got[sel], curve_points(c, t[sel]))
+
+
+def test_curve_points_many_rejects_bad_input():
+    rng = np.random.default_rng(0)
+    flat, space = random_curve(rng, 2), random_curve(rng, 3)
+    with pytest.raises(GeometryError):
+        curve_points_many([flat, space], np.array([0, 1]), np.array([0.1, 0.2]))
+    with pytest.raises(GeometryError):
+        curve_points_many([flat], np.array([1]), np.array([0.1]))
+    with pytest.raises(GeometryError):
+        curve_points_many([flat], np.array([0.0]), np.array([0.1]))
+    assert curve_points_many([flat], np.zeros(0, dtype=int), np.zeros(0)).shape == (0, 2)

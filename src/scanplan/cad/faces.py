@@ -25,7 +25,7 @@ from scanplan.cad.topology import FaceRef, _int
 from scanplan.cad.transforms import entity_transform
 from scanplan.errors import GeometryError, IgesError
 from scanplan.geometry.discretize import adaptive_parameters_many
-from scanplan.geometry.nurbs import NurbsCurve, NurbsSurface, curve_points
+from scanplan.geometry.nurbs import NurbsCurve, NurbsSurface, curve_points, curve_points_many
 from scanplan.geometry.trim import TrimmedDomain, polygon_signed_area
 
 __all__ = ["FaceGeometry", "build_face"]
@@ -70,12 +70,8 @@ def _breaks(c: NurbsCurve) -> np.ndarray:
 
 
 def _by_curve(curves: list[NurbsCurve], t: np.ndarray, owner: np.ndarray, dim: int) -> np.ndarray:
-    """Points ``curves[owner[i]](t[i])`` (first ``dim`` coordinates), one evaluation per curve."""
-    out = np.empty((t.size, dim))
-    for i in np.unique(owner):
-        sel = owner == i
-        out[sel] = curve_points(curves[i], t[sel])[:, :dim]
-    return out
+    """Points ``curves[owner[i]](t[i])`` (first ``dim`` coordinates), one evaluation per degree."""
+    return curve_points_many(curves, owner, t)[:, :dim]
 
 
 def _discretize_model_curve(curves: list[NurbsCurve], tolerance: float) -> list[np.ndarray]:
@@ -114,10 +110,21 @@ def _discretize_parameter_curve(curves: list[NurbsCurve], sdef, tolerance: float
 
 def _model_polylines(iges: IgesFile, de: int, tolerance: float, reverse: bool = False) -> list[np.ndarray]:
     """One model-space polyline per curve of an entity (composites give several), in loop order."""
-    curves = decode_curve(iges, de)
-    parts = [xyz for xyz in _discretize_model_curve(curves, tolerance) if xyz.shape[0] >= 2]
-    if reverse:
-        parts = [xyz[::-1] for xyz in parts[::-1]]
+    return _polylines_of([(decode_curve(iges, de), reverse)], tolerance)
+
+
+def _polylines_of(entities: list[tuple[list[NurbsCurve], bool]], tolerance: float) -> list[np.ndarray]:
+    """Model-space polylines of several entities' curves (each list reversed where asked), in order.
+
+    All the curves are discretized together (:func:`_discretize_model_curve`); each
+    polyline is the one its curve gets alone.
+    """
+    flat = [c for curves, _ in entities for c in curves]
+    lines = iter(_discretize_model_curve(flat, tolerance))
+    parts = []
+    for curves, reverse in entities:
+        own = [xyz for xyz in (next(lines) for _ in curves) if xyz.shape[0] >= 2]
+        parts.extend([xyz[::-1] for xyz in own[::-1]] if reverse else own)
     return parts
 
 
@@ -237,7 +244,7 @@ def _loop_508(iges: IgesFile, de: int, sdef, tolerance: float) -> list[_Piece]:
     """Pieces of a 508 loop (IGES 5.3, 4.148); edges from 504 edge lists."""
     p = iges.parameters[de]
     n = _int(p[0])
-    parts: list[np.ndarray] = []
+    edges: list[tuple[list[NurbsCurve], bool]] = []
     k = 1
     for _ in range(n):
         etype, edge_list, index, orient, m = (_int(p[k + j]) for j in range(5))
@@ -251,8 +258,9 @@ def _loop_508(iges: IgesFile, de: int, sdef, tolerance: float) -> list[_Piece]:
         if not 1 <= index <= _int(q[0]):
             raise iges.error(f"edge index {index} outside the edge list DE {edge_list}", entity=de)
         curve_de = _int(q[1 + 5 * (index - 1)])
-        parts.extend(_model_polylines(iges, curve_de, tolerance, reverse=(orient == 0)))
-    return _project_polylines(parts, sdef)  # the projection maps every point on its own
+        edges.append((decode_curve(iges, curve_de), orient == 0))
+    # all edges discretized together and projected in one call (both map every point on its own)
+    return _project_polylines(_polylines_of(edges, tolerance), sdef)
 
 
 def _chain(pieces: list[_Piece], join_tol: float) -> _Piece:

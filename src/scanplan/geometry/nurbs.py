@@ -32,6 +32,7 @@ __all__ = [
     "basis_function_derivatives",
     "curve_derivatives",
     "curve_points",
+    "curve_points_many",
     "surface_derivatives",
     "surface_points",
     "surface_normals",
@@ -507,6 +508,73 @@ def curve_points(curve: NurbsCurve, t: np.ndarray) -> np.ndarray:
     points : (m, dim) float
     """
     return curve_derivatives(curve, t, 0)[:, 0]
+
+
+def curve_points_many(curves: list[NurbsCurve], index: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Points of several curves at once: ``curves[index[i]](t[i])`` (The NURBS Book, A4.1).
+
+    Curves of one degree are evaluated together: their knot vectors and homogeneous
+    control points are laid end to end and every parameter reads its own curve's
+    part, so each point comes out as :func:`curve_points` gives it (the same
+    floating-point operations), with one pass of A2.2 and one gather per degree
+    instead of one per curve.
+
+    Parameters
+    ----------
+    curves : list of NurbsCurve
+        All of one dimension.
+    index : (m,) int
+        Curve of each parameter.
+    t : (m,) float
+        Parameters; clamped to each curve's domain.
+
+    Returns
+    -------
+    points : (m, dim) float
+    """
+    t = _params(t, "curve_points_many")
+    index = np.asarray(index)
+    if not curves:
+        if t.size:
+            raise GeometryError("curve_points_many: parameters given but no curves")
+        return np.zeros((0, 3))
+    dims = {c.dim for c in curves}
+    if len(dims) != 1:
+        raise GeometryError(f"curve_points_many: expected curves of one dimension, got {sorted(dims)}")
+    if index.shape != t.shape or not np.issubdtype(index.dtype, np.integer):
+        raise GeometryError(
+            f"curve_points_many: expected integer indices of shape {t.shape}, got {index.dtype} {index.shape}"
+        )
+    if index.size and (index.min() < 0 or index.max() >= len(curves)):
+        raise GeometryError(f"curve_points_many: indices must lie in [0, {len(curves) - 1}]")
+    dim = dims.pop()
+    out = np.empty((t.size, dim))
+    degrees = np.array([c.degree for c in curves])
+    for p in np.unique(degrees[np.unique(index)]) if index.size else ():
+        group = np.flatnonzero(degrees == p)
+        rows = np.flatnonzero(degrees[index] == p)
+        out[rows] = _group_points([curves[i] for i in group], np.searchsorted(group, index[rows]), t[rows], int(p))
+    return out
+
+
+def _group_points(curves: list[NurbsCurve], which: np.ndarray, t: np.ndarray, p: int) -> np.ndarray:
+    """:func:`curve_points_many` for curves of degree ``p``; ``which`` (m,) indexes ``curves``."""
+    knots = np.concatenate([c.knots for c in curves])
+    knot_start = np.cumsum([0] + [c.knots.size for c in curves])[:-1]
+    columns = np.concatenate([c._pw_columns for c in curves], axis=1)  # (dim + 1, total n)
+    ctrl_start = np.cumsum([0] + [c._pw_columns.shape[1] for c in curves])[:-1]
+    limits = np.array([c._limits for c in curves])  # first span, last span, t0, t1
+    t = np.minimum(np.maximum(t, limits[which, 2]), limits[which, 3])
+    span = np.empty(t.size, dtype=np.intp)
+    for k, c in enumerate(curves):  # A2.1 within each curve's own knot vector
+        sel = which == k
+        span[sel] = _spans(c.knots, p, t[sel], c._limits)
+    nders = _basis_values(knots, p, span + knot_start[which], t)  # (p + 1, m)
+    gathered = columns.take((span - p + ctrl_start[which])[None, :] + np.arange(p + 1)[:, None], axis=1)
+    aw = nders[0, None, :] * gathered[:, 0]
+    for a in range(1, p + 1):
+        aw += nders[a, None, :] * gathered[:, a]
+    return np.ascontiguousarray((aw[:-1] / aw[-1:]).T)
 
 
 # ---------------------------------------------------------------------------
