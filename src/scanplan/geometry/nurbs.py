@@ -426,7 +426,9 @@ def _basis_values(knots: np.ndarray, p: int, span: np.ndarray, t: np.ndarray) ->
     return n
 
 
-def _basis(knots: np.ndarray, p: int, t: np.ndarray, order: int, limits: tuple | None = None) -> tuple[np.ndarray, np.ndarray]:
+def _basis(
+    knots: np.ndarray, p: int, t: np.ndarray, order: int, limits: tuple | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Clamp, find spans and run A2.3 (A2.2 for ``order`` 0).
 
     Returns the first control index (m,) and ders (order + 1, p + 1, m); ``limits``
