@@ -29,6 +29,16 @@ _SEEDS = 3  # best grid samples each projection starts from
 #: (sliding midpoint, plain nodes, larger leaves); it finds the same nearest distances, though
 #: samples equally near a query point may come in another order
 _TREE = {"balanced_tree": False, "compact_nodes": False, "leafsize": 64}
+_TINY = np.finfo(float).tiny
+# derivative orders (k, l) of the gradient and the Hessian of S in a (m, K + 1, L + 1, 3) table
+_JAC_K, _JAC_L = np.array([1, 0]), np.array([0, 1])
+_HES_K, _HES_L = np.array([[2, 1], [1, 0]]), np.array([[0, 1], [1, 2]])
+_EPS = np.finfo(float).eps
+
+
+def _norms(x: np.ndarray, axis: int) -> np.ndarray:
+    """Euclidean lengths along ``axis``: what ``np.linalg.norm(x, axis=axis)`` computes, without its dispatch."""
+    return np.sqrt(np.add.reduce(x * x, axis=axis))
 
 
 def _query_points(points: np.ndarray, dim: int, what: str) -> np.ndarray:
@@ -74,7 +84,7 @@ def _newton_step(hess: np.ndarray, gauss: np.ndarray, g: np.ndarray, fixed: np.n
     concave side) the Gauss-Newton matrix is used instead; a small shift keeps it
     invertible on degenerate edges.
     """
-    trace = np.trace(gauss, axis1=1, axis2=2) + np.finfo(float).tiny
+    trace = np.trace(gauss, axis1=1, axis2=2) + _TINY
     free = ~fixed
     g = np.where(free, g, 0.0)
     if hess.shape[1] == 1:
@@ -122,16 +132,16 @@ def _newton_project(evaluate, pts, x, lo, hi, tol, max_iter, size):
         gauss = np.einsum("mid,mjd->mij", jac, jac)
         hess = gauss + np.einsum("mijd,md->mij", hes, r)
         fixed = ((xi <= low) & (g > 0)) | ((xi >= high) & (g < 0))
-        r_len = np.linalg.norm(r, axis=1)
-        cosine = np.abs(g) / (np.linalg.norm(jac, axis=2) * r_len[:, None] + np.finfo(float).tiny)
+        r_len = _norms(r, 1)
+        cosine = np.abs(g) / (_norms(jac, 2) * r_len[:, None] + _TINY)
         done = (r_len <= tol * size) | np.all((cosine <= tol) | fixed, axis=1)
         step = _newton_step(hess, gauss, g, fixed)
         over = np.abs(step) > high - low  # shorten to at most the box, keeping the direction
         step *= np.min(np.where(over, (high - low) / np.where(over, np.abs(step), 1.0), 1.0), axis=1)[:, None]
         f0 = 0.5 * r_len**2
         # values below the rounding error of f are no evidence against a step
-        magnitude = np.linalg.norm(val, axis=1) + np.linalg.norm(target, axis=1)
-        slack = 8.0 * np.finfo(float).eps * r_len * magnitude
+        magnitude = _norms(val, 1) + _norms(target, 1)
+        slack = 8.0 * _EPS * r_len * magnitude
         new = xi.copy()
         rows = np.flatnonzero(~done)
         alpha = 1.0
@@ -146,7 +156,7 @@ def _newton_project(evaluate, pts, x, lo, hi, tol, max_iter, size):
             rows = rows[~ok]
             alpha *= 0.5
         done[rows] = True  # no decrease along the Newton direction
-        done |= np.linalg.norm(np.einsum("mid,mi->md", jac, step), axis=1) <= tol * size
+        done |= _norms(np.einsum("mid,mi->md", jac, step), 1) <= tol * size
         x[todo] = new
         todo = todo[~done]
     return x
@@ -315,8 +325,8 @@ def closest_point_on_surface(
         d = _surface_ders(surface, uv[:, 0], uv[:, 1], order, total=order)  # no S_uuv, S_uvv, S_uuvv
         if order == 0:
             return d[:, 0, 0]
-        jac = np.stack([d[:, 1, 0], d[:, 0, 1]], axis=1)
-        hes = np.stack([np.stack([d[:, 2, 0], d[:, 1, 1]], 1), np.stack([d[:, 1, 1], d[:, 0, 2]], 1)], 1)
+        jac = d[:, _JAC_K, _JAC_L]  # (m, 2, 3): S_u, S_v
+        hes = d[:, _HES_K, _HES_L]  # (m, 2, 2, 3): S_uu, S_uv; S_uv, S_vv
         return d[:, 0, 0], jac, hes
 
     ctrl = surface.control_points.reshape(-1, 3)
