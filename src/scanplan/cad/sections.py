@@ -48,6 +48,8 @@ class IgesWarning(UserWarning):
 
 
 _SECTIONS = "SGDPT"
+_RANKS = {letter: rank for rank, letter in enumerate(_SECTIONS)}
+_SEQUENCE_FORMS = ("%7d", "%07d")   # columns 74-80 as writers fill them
 _SECTION_NAMES = {
     "S": "start", "G": "global", "D": "directory entry",
     "P": "parameter data", "T": "terminate",
@@ -55,6 +57,7 @@ _SECTION_NAMES = {
 _COLUMNS = 80
 _G_WIDTH = 72          # global records: data in columns 1-72
 _P_WIDTH = 64          # parameter records: data in columns 1-64, DE pointer in 66-72
+_DATA_WIDTH = {"S": _G_WIDTH, "G": _G_WIDTH, "P": _P_WIDTH}   # columns checked for bytes > 127: from here
 _INT_DIGITS = 18       # integers longer than this are out of range (beyond 64 bits)
 
 _INT_RE = re.compile(r"[+-]?[0-9]+")
@@ -392,7 +395,7 @@ def _split_sections(data: bytes, path: str, notes: _Notes
                 f"bad section letter {shown} in column 73: expected one of S, G, D, P, T",
                 path=path, line=number,
             )
-        rank = _SECTIONS.index(letter)
+        rank = _RANKS[letter]
         if rank < order or (letter == "T" and records["T"]):
             what = "a second terminate record" if rank == order else (
                 f"a {_SECTION_NAMES[letter]} record after the "
@@ -407,14 +410,16 @@ def _split_sections(data: bytes, path: str, notes: _Notes
                                 section=letter, line=number)
             first[letter] = number
             order = rank
-        limit = {"S": _G_WIDTH, "G": _G_WIDTH, "P": _P_WIDTH}.get(letter, 0)
-        odd = None if ascii_text else _NON_ASCII_RE.search(line, limit)
+        odd = None if ascii_text else _NON_ASCII_RE.search(line, _DATA_WIDTH.get(letter, 0))
         if odd is not None:
             raise IgesError(f"non-ASCII byte 0x{ord(odd.group()):02x} in column "
                             f"{odd.start() + 1}", path=path, section=letter, line=number)
         expected = len(records[letter]) + 1
-        sequence = line[73:80].strip(" ")
-        if not (sequence.isdigit() and sequence.isascii() and int(sequence) == expected):
+        sequence = line[73:80]
+        if sequence == _SEQUENCE_FORMS[0] % expected or sequence == _SEQUENCE_FORMS[1] % expected:
+            pass  # "      5" or "0000005", the usual forms
+        elif not ((sequence := sequence.strip(" ")).isdigit() and sequence.isascii()
+                  and int(sequence) == expected):
             raise IgesError(f"bad sequence number {line[73:80]!r} in columns 74-80: "
                             f"expected {expected}", path=path, section=letter, line=number)
         records[letter].append(line)
