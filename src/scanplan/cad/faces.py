@@ -189,13 +189,17 @@ def _agrees(polyline: np.ndarray, curves: list[NurbsCurve], tol: float, probes: 
     """
     from scipy.spatial import cKDTree
 
-    dense = []
+    params = []
     for c in curves:
         t0, t1 = c.domain
         knots = np.unique(np.concatenate([[t0], c.knots[(c.knots > t0) & (c.knots < t1)], [t1]]))
         t = (knots[:-1, None] + np.diff(knots)[:, None] * np.linspace(0, 1, 32, endpoint=False)[None]).ravel()
-        dense.append(curve_points(c, np.append(t, t1)))
-    model = np.vstack(dense)
+        params.append(np.append(t, t1))
+    if len({c.dim for c in curves}) == 1:  # all curves' samples in one evaluation
+        owner = np.repeat(np.arange(len(curves)), [t.size for t in params])
+        model = curve_points_many(curves, owner, np.concatenate(params))
+    else:
+        model = np.vstack([curve_points(c, t) for c, t in zip(curves, params)])
     if not np.all(np.isfinite(model)):
         return False
     idx = np.unique(np.linspace(0, polyline.shape[0] - 1, probes).round().astype(int))
