@@ -411,19 +411,25 @@ def _basis_values(knots: np.ndarray, p: int, span: np.ndarray, t: np.ndarray) ->
     multiplication commute exactly), so the values equal those of A2.3's ``ndu``.
     """
     m = t.size
-    left = t[None, :] - knots[span[None, :] + 1 - np.arange(1, p + 1)[:, None]]  # left[j - 1] = t - U[span + 1 - j]
-    right = knots[span[None, :] + np.arange(1, p + 1)[:, None]] - t[None, :]  # right[j - 1] = U[span + j] - t
+    offsets = _KNOT_OFFSETS[p] if p < len(_KNOT_OFFSETS) else np.arange(1 - p, p + 1)[:, None]
+    near = knots[span[None, :] + offsets]  # U[span + 1 - p], ..., U[span + p]: (2 p, m)
+    left = t[None, :] - near[p - 1 :: -1]  # left[j - 1] = t - U[span + 1 - j]
+    right = near[p:] - t[None, :]  # right[j - 1] = U[span + j] - t
     n = np.ones((1, m))
     for j in range(1, p + 1):
         # temp[r] = N[r] / (right[r + 1] + left[j - r]), r = 0..j-1
         temp = n / (right[:j] + left[j - 1 :: -1])
         new = np.empty((j + 1, m))
-        new[:j] = right[:j] * temp
-        new[j] = left[0] * temp[j - 1]
+        np.multiply(right[:j], temp, out=new[:j])
+        np.multiply(left[0], temp[j - 1], out=new[j])
         if j > 1:
             new[1:j] += left[j - 1 : 0 : -1] * temp[: j - 1]
         n = new
     return n
+
+
+#: Knot offsets from the span that A2.2 reads, per degree: ``1 - p, ..., p`` as a column.
+_KNOT_OFFSETS = [np.arange(1 - p, p + 1)[:, None] for p in range(32)]
 
 
 def _basis(
