@@ -25,7 +25,7 @@ from scanplan.cad.topology import FaceRef, _int
 from scanplan.cad.transforms import entity_transform
 from scanplan.errors import GeometryError, IgesError
 from scanplan.geometry.discretize import adaptive_parameters_many
-from scanplan.geometry.nurbs import NurbsCurve, NurbsSurface, curve_points, curve_points_many
+from scanplan.geometry.nurbs import CurveSet, NurbsCurve, NurbsSurface, curve_points, curve_points_many
 from scanplan.geometry.trim import TrimmedDomain, polygon_signed_area
 
 __all__ = ["FaceGeometry", "build_face"]
@@ -69,9 +69,9 @@ def _breaks(c: NurbsCurve) -> np.ndarray:
     return np.concatenate([[t0], c.knots[(c.knots > t0) & (c.knots < t1)], [t1]])
 
 
-def _by_curve(curves: list[NurbsCurve], t: np.ndarray, owner: np.ndarray, dim: int) -> np.ndarray:
+def _by_curve(curves: CurveSet, t: np.ndarray, owner: np.ndarray, dim: int) -> np.ndarray:
     """Points ``curves[owner[i]](t[i])`` (first ``dim`` coordinates), one evaluation per degree."""
-    return curve_points_many(curves, owner, t)[:, :dim]
+    return curves.points(owner, t)[:, :dim]
 
 
 def _discretize_model_curve(curves: list[NurbsCurve], tolerance: float) -> list[np.ndarray]:
@@ -82,8 +82,9 @@ def _discretize_model_curve(curves: list[NurbsCurve], tolerance: float) -> list[
     if not curves:
         return []
     dim = dims.pop()
+    batch = CurveSet(tuple(curves))
     ts = adaptive_parameters_many(
-        lambda s, owner: _by_curve(curves, s, owner, dim), [_breaks(c) for c in curves], tolerance
+        lambda s, owner: _by_curve(batch, s, owner, dim), [_breaks(c) for c in curves], tolerance
     )
     return [curve_points(c, t) for c, t in zip(curves, ts)]
 
@@ -96,9 +97,12 @@ def _discretize_parameter_curve(curves: list[NurbsCurve], sdef, tolerance: float
     """
     if not curves:
         return []
+    if len({c.dim for c in curves}) > 1:
+        return [pair for c in curves for pair in _discretize_parameter_curve([c], sdef, tolerance)]
+    batch = CurveSet(tuple(curves))
 
     def to_model(s, owner):
-        return sdef.points(sdef.from_iges_parameters(_by_curve(curves, s, owner, 2)))
+        return sdef.points(sdef.from_iges_parameters(_by_curve(batch, s, owner, 2)))
 
     ts = adaptive_parameters_many(to_model, [_breaks(c) for c in curves], tolerance)
     out = []
