@@ -49,7 +49,7 @@ def _check_knots(knots: np.ndarray, degree: int, n_ctrl: int, what: str) -> None
             f"{what}: expected {n_ctrl + degree + 1} knots for {n_ctrl} control points "
             f"of degree {degree}, got {knots.size}"
         )
-    if not np.all(np.isfinite(knots)) or np.any(np.diff(knots) < 0):
+    if not np.isfinite(knots).all() or (knots[1:] < knots[:-1]).any():
         raise GeometryError(f"{what}: knots must be finite and non-decreasing")
     if knots[degree] >= knots[n_ctrl]:
         raise GeometryError(f"{what}: empty parameter range [{knots[degree]}, {knots[n_ctrl]}]")
@@ -95,7 +95,7 @@ class NurbsCurve:
             raise GeometryError(f"NurbsCurve: control points must be (n, 2) or (n, 3), got {ctrl.shape}")
         if weights.shape != (ctrl.shape[0],):
             raise GeometryError(f"NurbsCurve: expected {ctrl.shape[0]} weights, got {weights.shape}")
-        if not np.all(np.isfinite(ctrl)) or not np.all(np.isfinite(weights)) or np.any(weights <= 0):
+        if not np.isfinite(ctrl).all() or not np.isfinite(weights).all() or (weights <= 0).any():
             raise GeometryError("NurbsCurve: control points must be finite and weights positive")
         _check_knots(knots, int(self.degree), ctrl.shape[0], "NurbsCurve")
         for name, arr in (("knots", knots), ("control_points", ctrl), ("weights", weights)):
@@ -183,7 +183,7 @@ class NurbsSurface:
             raise GeometryError(f"NurbsSurface: control points must be (n_u, n_v, 3), got {ctrl.shape}")
         if weights.shape != ctrl.shape[:2]:
             raise GeometryError(f"NurbsSurface: expected weights {ctrl.shape[:2]}, got {weights.shape}")
-        if not np.all(np.isfinite(ctrl)) or not np.all(np.isfinite(weights)) or np.any(weights <= 0):
+        if not np.isfinite(ctrl).all() or not np.isfinite(weights).all() or (weights <= 0).any():
             raise GeometryError("NurbsSurface: control points must be finite and weights positive")
         _check_knots(ku, int(self.degree_u), ctrl.shape[0], "NurbsSurface (u)")
         _check_knots(kv, int(self.degree_v), ctrl.shape[1], "NurbsSurface (v)")
@@ -256,7 +256,7 @@ def _params(values: np.ndarray, what: str) -> np.ndarray:
     arr = np.atleast_1d(np.asarray(values, dtype=float))
     if arr.ndim != 1:
         raise GeometryError(f"{what}: expected a 1-D array of parameters, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise GeometryError(f"{what}: parameters must be finite")
     return arr
 
