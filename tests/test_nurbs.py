@@ -13,13 +13,13 @@ from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 
 from scanplan.errors import GeometryError
+from scanplan.geometry.curve_sets import curve_points_many
 from scanplan.geometry.nurbs import (
     NurbsCurve,
     NurbsSurface,
     basis_function_derivatives,
     curve_derivatives,
     curve_points,
-    curve_points_many,
     find_span,
     surface_derivatives,
     surface_grid_derivatives,

@@ -24,8 +24,9 @@ from scanplan.cad.surfaces import decode_surface
 from scanplan.cad.topology import FaceRef, _int
 from scanplan.cad.transforms import entity_transform
 from scanplan.errors import GeometryError, IgesError
+from scanplan.geometry.curve_sets import CurveSet, curve_points_many
 from scanplan.geometry.discretize import adaptive_parameters_many
-from scanplan.geometry.nurbs import CurveSet, NurbsCurve, NurbsSurface, curve_points, curve_points_many
+from scanplan.geometry.nurbs import NurbsCurve, NurbsSurface, curve_points
 from scanplan.geometry.trim import TrimmedDomain, polygon_signed_area
 
 __all__ = ["FaceGeometry", "build_face"]

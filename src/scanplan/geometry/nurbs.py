@@ -32,8 +32,6 @@ __all__ = [
     "basis_function_derivatives",
     "curve_derivatives",
     "curve_points",
-    "curve_points_many",
-    "CurveSet",
     "surface_derivatives",
     "surface_points",
     "surface_normals",
@@ -517,116 +515,6 @@ def curve_points(curve: NurbsCurve, t: np.ndarray) -> np.ndarray:
     points : (m, dim) float
     """
     return curve_derivatives(curve, t, 0)[:, 0]
-
-
-def curve_points_many(curves: list[NurbsCurve], index: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Points of several curves at once: ``curves[index[i]](t[i])`` (The NURBS Book, A4.1).
-
-    See :class:`CurveSet`, which keeps the layout for repeated calls.
-
-    Parameters
-    ----------
-    curves : list of NurbsCurve
-        All of one dimension.
-    index : (m,) int
-        Curve of each parameter.
-    t : (m,) float
-        Parameters; clamped to each curve's domain.
-
-    Returns
-    -------
-    points : (m, dim) float
-    """
-    return CurveSet(tuple(curves)).points(index, t)
-
-
-@dataclass(frozen=True, eq=False)
-class CurveSet:
-    """Several curves of one dimension, evaluated together (The NURBS Book, A2.1, A2.2, A4.1).
-
-    Curves of one degree are laid end to end: their knot vectors and homogeneous
-    control points are concatenated and every parameter reads its own curve's part,
-    so each point comes out as :func:`curve_points` gives it (the same floating-point
-    operations), with one pass of A2.2 and one gather per degree instead of one per
-    curve.
-
-    Parameters
-    ----------
-    curves : tuple of NurbsCurve
-    """
-
-    curves: tuple[NurbsCurve, ...]
-
-    def __post_init__(self) -> None:
-        dims = {c.dim for c in self.curves}
-        if len(dims) > 1:
-            raise GeometryError(f"CurveSet: expected curves of one dimension, got {sorted(dims)}")
-        object.__setattr__(self, "curves", tuple(self.curves))
-
-    @cached_property
-    def _groups(self) -> dict[int, tuple]:
-        """Per degree: member curves, knot keys, knot and control offsets, columns, limits."""
-        degrees = np.array([c.degree for c in self.curves])
-        groups = {}
-        for p in np.unique(degrees):
-            members = np.flatnonzero(degrees == p)
-            curves = [self.curves[i] for i in members]
-            knots = np.concatenate([c.knots for c in curves])
-            # (curve, knot) pairs in lexicographic order, as complex numbers sort: A2.1 for all curves
-            # in one search
-            keys = np.repeat(np.arange(len(curves), dtype=float), [c.knots.size for c in curves]) + 1j * knots
-            knot_start = np.cumsum([0] + [c.knots.size for c in curves])[:-1]
-            columns = np.concatenate([c._pw_columns for c in curves], axis=1)  # (dim + 1, total n)
-            ctrl_start = np.cumsum([0] + [c._pw_columns.shape[1] for c in curves])[:-1]
-            limits = np.array([c._limits for c in curves])  # first span, last span, t0, t1
-            groups[int(p)] = (members, knots, keys, knot_start, columns, ctrl_start, limits)
-        return groups
-
-    def points(self, index: np.ndarray, t: np.ndarray) -> np.ndarray:
-        """Points ``curves[index[i]](t[i])``, (m, dim).
-
-        Parameters
-        ----------
-        index : (m,) int
-        t : (m,) float
-            Clamped to each curve's domain.
-        """
-        t = _params(t, "CurveSet.points")
-        index = np.asarray(index)
-        if index.shape != t.shape or not np.issubdtype(index.dtype, np.integer):
-            raise GeometryError(
-                f"CurveSet.points: expected integer indices of shape {t.shape}, got {index.dtype} {index.shape}"
-            )
-        if index.size and (index.min() < 0 or index.max() >= len(self.curves)):
-            raise GeometryError(f"CurveSet.points: indices must lie in [0, {len(self.curves) - 1}]")
-        if not self.curves:
-            return np.zeros((0, 3))
-        out = np.empty((t.size, self.curves[0].dim))
-        groups = self._groups
-        if len(groups) == 1:
-            (p, group), = groups.items()
-            out[:] = self._group_points(group, index, t, p)
-            return out
-        for p, group in groups.items():
-            members = group[0]
-            rows = np.flatnonzero(np.isin(index, members))
-            if rows.size:
-                out[rows] = self._group_points(group, np.searchsorted(members, index[rows]), t[rows], p)
-        return out
-
-    @staticmethod
-    def _group_points(group: tuple, which: np.ndarray, t: np.ndarray, p: int) -> np.ndarray:
-        """Points of curves of degree ``p``; ``which`` (m,) indexes the group's curves."""
-        _, knots, keys, knot_start, columns, ctrl_start, limits = group
-        t = np.minimum(np.maximum(t, limits[which, 2]), limits[which, 3])
-        local = np.searchsorted(keys, which + 1j * t, side="right") - knot_start[which]  # U[span] <= t < U[span + 1]
-        span = np.minimum(np.maximum(local - 1, limits[which, 0].astype(np.intp)), limits[which, 1].astype(np.intp))
-        nders = _basis_values(knots, p, span + knot_start[which], t)  # (p + 1, m)
-        gathered = columns.take((span - p + ctrl_start[which])[None, :] + np.arange(p + 1)[:, None], axis=1)
-        aw = nders[0, None, :] * gathered[:, 0]
-        for a in range(1, p + 1):
-            aw += nders[a, None, :] * gathered[:, a]
-        return np.ascontiguousarray((aw[:-1] / aw[-1:]).T)
 
 
 # ---------------------------------------------------------------------------
