@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from scanplan.errors import GeometryError
-from scanplan.geometry.discretize import adaptive_parameters
+from scanplan.geometry.discretize import adaptive_parameters, adaptive_parameters_many
 
 
 def circle(radius):
@@ -43,3 +43,39 @@ def test_bad_input_is_a_geometry_error():
         adaptive_parameters(circle(1.0), [0.0, 1.0], 0.0)
     with pytest.raises(GeometryError):
         adaptive_parameters(circle(1.0), [0.0, 1.0], 1e-12, max_points=100)
+
+
+def test_curves_refined_together_get_the_parameters_each_gets_alone():
+    """One evaluation a round for several curves changes no curve's polyline."""
+    curves = [circle(50.0), lambda s: np.stack([s, np.abs(s - 0.37)], axis=1), circle(0.3)]
+    breaks = [[0.0, np.pi, 2 * np.pi], [0.0, 1.0], [0.5, 2.0]]
+    calls = []
+
+    def evaluate(t, owner):
+        calls.append(t.size)
+        out = np.empty((t.size, 2))
+        for i, f in enumerate(curves):
+            out[owner == i] = f(t[owner == i])
+        return out
+
+    together = adaptive_parameters_many(evaluate, breaks, 1e-4)
+    alone = [adaptive_parameters(f, b, 1e-4) for f, b in zip(curves, breaks)]
+    assert len(together) == 3
+    for a, b in zip(together, alone):
+        np.testing.assert_array_equal(a, b)
+    # one call a round: as many as the curve that needs the most rounds makes alone
+    alone_calls = []
+    for f, b in zip(curves, breaks):
+        count = []
+        adaptive_parameters(lambda t, f=f, count=count: count.append(1) or f(t), b, 1e-4)
+        alone_calls.append(len(count))
+    assert len(calls) == max(alone_calls)
+    assert len(calls) < sum(alone_calls)
+
+
+def test_many_checks_every_curve():
+    with pytest.raises(GeometryError):
+        adaptive_parameters_many(lambda t, o: circle(1.0)(t), [[0.0, 1.0], [2.0, 2.0]], 1e-3)
+    with pytest.raises(GeometryError):  # the point budget holds per curve
+        adaptive_parameters_many(lambda t, o: circle(1.0)(t), [[0.0, 1.0], [0.0, 6.0]], 1e-12, max_points=100)
+    assert adaptive_parameters_many(lambda t, o: circle(1.0)(t), [], 1e-3) == []
