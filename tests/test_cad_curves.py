@@ -268,6 +268,22 @@ def test_line_forms_and_parametrization():
             assert decode_curve(iges, de) == []
 
 
+def test_decoding_is_kept_per_file_and_repeats_its_warnings():
+    iges = make_iges({
+        1: (110, (1.0, 2.0, 3.0, 4.0, 6.0, 3.0)),
+        3: (110, (0.0, 0.0, 0.0, 1.0, 0.0, 0.0), 1),
+        5: (110, (0.0, 0.0, 0.0)),  # too short
+    })
+    assert decode_iges_curve(iges, 1) is decode_iges_curve(iges, 1)
+    for _ in range(2):  # a kept curve warns on every call, as a fresh decode does
+        with pytest.warns(IgesWarning, match="bounded"):
+            assert decode_curve(iges, 3) == []
+    for _ in range(2):  # failures are not kept
+        with pytest.raises(IgesError):
+            decode_curve(iges, 5)
+    assert ("curve", 5) not in iges.decoded
+
+
 def test_parametric_curve_drops_z_after_the_transform():
     params, m = _rotation([1.0, 0.0, 0.0], 0.5 * np.pi, np.array([1.0, 2.0, 3.0]))
     iges = make_iges({
