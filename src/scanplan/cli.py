@@ -123,6 +123,8 @@ def plan(
     pose: Optional[Path] = typer.Option(None, "--pose", help="JSON 4x4 part-to-machine transform"),
     csv: Optional[Path] = typer.Option(None, "--csv", help="also write the viewpoints as CSV"),
     reach: str = typer.Option("sphere", "--reach", help="reach constraint: sphere (around the part) or none"),
+    scene: Optional[Path] = typer.Option(None, "--scene", help="scene TOML: table, fixture, clamps around the part (part frame)"),
+    occlusion: bool = typer.Option(True, "--occlusion/--no-occlusion", help="plan around what hides the surface or stops the head"),
     allow_large: bool = typer.Option(False, "--allow-large", help="plan parts far larger than the sensor's range"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
 ) -> None:
@@ -137,8 +139,13 @@ def plan(
     source = part if part is not None else bundled_part(DEMO_PART)
     p = _load(source)
     sens = load_sensor(sensor)
-    options = PlanOptions(accuracy_sigma_mm=accuracy, reach=reach, allow_large=allow_large)
+    options = PlanOptions(accuracy_sigma_mm=accuracy, reach=reach, allow_large=allow_large, occlusion=occlusion)
     matrix = read_pose(pose) if pose is not None else None
+    scene_name, objects = "", ()
+    if scene is not None:
+        from scanplan.visibility.scene import read_scene_objects
+
+        scene_name, objects = read_scene_objects(scene)
     face_ids = _parse_faces(faces)
     console = Console(stderr=True)
     total = len(face_ids) if face_ids else len(p.faces)
@@ -151,7 +158,8 @@ def plan(
         def progress(done: int, n: int, face_id: int) -> None:
             bar.update(task, completed=done, description=f"{source.name}: face {face_id}")
 
-        result = plan_part(p, sens, options, faces=face_ids, pose=matrix, progress=progress)
+        result = plan_part(p, sens, options, faces=face_ids, pose=matrix, scene_objects=objects, scene_name=scene_name,
+                           progress=progress)
     result.write_json(output)
     if csv is not None:
         result.write_csv(csv)

@@ -16,16 +16,14 @@ __all__ = ["plot_plan"]
 
 def _pyplot():
     try:
-        import matplotlib
-
-        matplotlib.use("Agg", force=False)
-        import matplotlib.pyplot as plt
+        import matplotlib.pyplot as plt  # its own backend choice: Agg without a display, inline in Jupyter
     except ImportError:
         raise MissingDependency("matplotlib", "plot", "Plotting") from None
     return plt
 
 
-def plot_plan(part_mesh, plan, path: str | os.PathLike, *, boresight_mm: float = 40.0, elev: float = 30.0, azim: float = -60.0) -> None:
+def plot_plan(part_mesh, plan, path: str | os.PathLike | None = None, *, boresight_mm: float = 40.0, elev: float = 30.0,
+              azim: float = -60.0):
     """Draw a part's mesh with a plan's viewpoints and their beams, coloured by trajectory.
 
     Parameters
@@ -33,10 +31,15 @@ def plot_plan(part_mesh, plan, path: str | os.PathLike, *, boresight_mm: float =
     part_mesh : scanplan.mesh.PartMesh
         In the plan's frame.
     plan : scanplan.plan.Plan
-    path : str or path-like
-        Image file (PNG, SVG, PDF by extension).
+    path : str or path-like, optional
+        Image file (PNG, SVG, PDF by extension); the figure is written and closed.
     boresight_mm : float
         Length of the drawn beam of each viewpoint.
+
+    Returns
+    -------
+    matplotlib.figure.Figure or None
+        The figure when no ``path`` is given (for a notebook), else None.
     """
     plt = _pyplot()
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
@@ -69,5 +72,8 @@ def plot_plan(part_mesh, plan, path: str | os.PathLike, *, boresight_mm: float =
     mean = "-" if s["mean_sigma_mm"] is None else f"{1000 * s['mean_sigma_mm']:.2f} um"
     ax.set_title(f"{plan.part['path']}: {s['viewpoints']} viewpoints, {s['trajectories']} trajectories, mean sigma {mean}")
     fig.tight_layout()
+    if path is None:
+        return fig
     fig.savefig(path, dpi=110)
     plt.close(fig)
+    return None

@@ -160,6 +160,23 @@ class Part:
         )
         return Part(faces, self.path, self.system, self.unit_name, self.unit_factor_mm, self.warnings, self.sha256, self.source_counts)
 
+    def turned(self, face_ids) -> "Part":
+        """The part with some faces turned round (u reversed, so S_u x S_v points the other way).
+
+        Geometry, trims and ids are unchanged; use it where the file does not say
+        which side of a face is outside (:func:`scanplan.visibility.orientation.orient_outward`).
+        """
+        turn = {int(i) for i in face_ids}
+        for fid in turn:
+            self.face(fid)  # raises with the list of ids
+        faces = []
+        for f in self.faces:
+            if f.id in turn:
+                surface, domain = _flip_u(f.surface, f.domain)
+                f = Face(f.id, surface, domain, f.entity_type, f.surface_type, f.entity, f.instance)
+            faces.append(f)
+        return Part(tuple(faces), self.path, self.system, self.unit_name, self.unit_factor_mm, self.warnings, self.sha256, self.source_counts)
+
     def subset(self, face_ids) -> "Part":
         """The part restricted to some faces (ids checked)."""
         chosen = [self.face(i) for i in face_ids]

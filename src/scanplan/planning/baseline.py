@@ -97,7 +97,9 @@ def naive_plan(part, sensor: Sensor, options=None, *, faces=None, pose=None, ove
     part : Part
     sensor : Sensor
     options : PlanOptions, optional
-        Bitmap spacing and accuracy specification of the prediction.
+        Bitmap spacing and accuracy specification of the prediction; with
+        ``occlusion`` the prediction counts only cells the laser reaches, and with
+        ``orient_faces`` inward faces are turned first (as the planner does).
     faces : sequence of int, optional
         Faces whose accuracy is predicted (all by default); the raster covers the
         whole part's bounding box regardless.
@@ -105,13 +107,14 @@ def naive_plan(part, sensor: Sensor, options=None, *, faces=None, pose=None, ove
         Part-to-machine transform; the axes are the machine's.
     """
     from scanplan.planning.options import PlanOptions
-    from scanplan.planning.part import assemble_plan
+    from scanplan.planning.part import assemble_plan, part_scene
     from scanplan.planning.predict import predict_faces
 
     options = options or PlanOptions(reach="none")
     matrix = np.eye(4) if pose is None else np.asarray(pose, dtype=float)
     placed = part.transformed(matrix) if pose is not None else part
     chosen = list(faces) if faces else [f.id for f in placed.faces]
+    placed, scene, turned = part_scene(placed, options)
     facing = {name: 0.0 for name, _ in _AXES}
     from scanplan.planning.bitmap import face_bitmap
     from scanplan.planning.surface import _auto_spacing
@@ -121,6 +124,6 @@ def naive_plan(part, sensor: Sensor, options=None, *, faces=None, pose=None, ove
         for name, a in _AXES:
             facing[name] += float(bm.weights[bm.normals @ a > 1e-9].sum())
     vps = naive_viewpoints(placed.bbox_mm, facing, sensor, overlap)
-    results = predict_faces([placed.face(i) for i in chosen], sensor, vps, options)
+    results = predict_faces([placed.face(i) for i in chosen], sensor, vps, options, scene=scene)
     opts = {**options.to_dict(), "baseline": {"overlap": overlap, "standoff_mm": 0.5 * (sensor.standoff_min_mm + sensor.standoff_max_mm)}}
     return assemble_plan(part, sensor, opts, matrix, pose is not None, chosen, vps, results, [], options.accuracy_sigma_mm)

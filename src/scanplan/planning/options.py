@@ -52,6 +52,18 @@ class PlanOptions:
         A part whose diagonal exceeds this many times the sensor's far field is
         refused (most often a units mistake) unless ``allow_large``.
     allow_large : bool
+    occlusion : bool
+        Plan among obstacles: the part itself and the objects of the plan's scene
+        hide surfaces and stop the sensor head (:mod:`scanplan.planning.occlusion`).
+        ``False`` plans as if every sight line were free and the head could pass
+        through the part.
+    cut_rounds : int
+        Rounds of occlusion cuts per station before the tilt fallback.
+    clearance_mm : float, mm
+        Clearance the occlusion cuts ask of sight lines and of the head.
+    orient_faces : bool
+        Turn faces whose normals point into the material where the file does not
+        say which side is outside (:func:`scanplan.visibility.orientation.orient_outward`).
     """
 
     accuracy_sigma_mm: float | None = None
@@ -70,6 +82,10 @@ class PlanOptions:
     reach: str = "sphere"
     max_extent_ratio: float = 50.0
     allow_large: bool = False
+    occlusion: bool = True
+    cut_rounds: int = 6
+    clearance_mm: float = 1.0
+    orient_faces: bool = True
 
     def __post_init__(self) -> None:
         def positive(name: str, allow_none: bool = False) -> None:
@@ -82,6 +98,12 @@ class PlanOptions:
         for name in ("accuracy_sigma_mm", "bitmap_spacing_mm", "spacing_mm", "voxel_mm"):
             positive(name, allow_none=True)
         positive("max_cone_deg")
+        positive("clearance_mm")
+        for name in ("allow_large", "occlusion", "orient_faces"):
+            if not isinstance(getattr(self, name), bool):
+                raise PlanningError(f"PlanOptions.{name}: expected True or False, got {getattr(self, name)!r}")
+        if isinstance(self.cut_rounds, bool) or not isinstance(self.cut_rounds, int) or self.cut_rounds < 0:
+            raise PlanningError(f"PlanOptions.cut_rounds: expected an integer >= 0, got {self.cut_rounds!r}")
         positive("max_extent_ratio")
         for name in ("profiles_per_viewpoint", "n_targets", "max_passes", "n_dirs", "max_rounds"):
             value = getattr(self, name)

@@ -26,7 +26,7 @@ from scanplan.planning.surface import REASONS, FacePlan, _NLPCache, plan_face
 from scanplan.planning.voxels import VoxelModel
 from scanplan.sensor import Sensor
 
-__all__ = ["plan_part", "part_voxels", "read_pose", "assemble_plan", "PlanViewpoint", "FaceResult"]
+__all__ = ["plan_part", "plan_faces", "FacePlans", "part_voxels", "part_scene", "read_pose", "assemble_plan", "PlanViewpoint", "FaceResult"]
 
 
 def read_pose(path) -> np.ndarray:
@@ -63,6 +63,133 @@ def part_voxels(part, voxel_mm: float | None = None) -> VoxelModel:
     return VoxelModel.from_triangles(np.asarray(mesh.triangles), size)
 
 
+def scene_tolerance_mm(part) -> float:
+    """Chordal tolerance of the part's tessellation in its scene: 1e-3 of its diagonal, within [0.01, 0.2] mm."""
+    return float(np.clip(1e-3 * part.diagonal_mm, 0.01, 0.2))
+
+
+def part_scene(part, options: PlanOptions, objects: Sequence = (), name: str = ""):
+    """The part as planned (faces turned outward) and its scene.
+
+    Parameters
+    ----------
+    part : scanplan.cad.part.Part
+    options : PlanOptions
+        ``orient_faces`` and ``occlusion`` say what is needed.
+    objects : sequence of BoxObject, CylinderObject, MeshObject
+        Declared objects, in the part's frame.
+    name : str
+        The scene's name.
+
+    Returns
+    -------
+    part : Part
+        With its inward faces turned where ``orient_faces``.
+    scene : Scene or None
+        The part's tessellation with the objects where ``occlusion``.
+    turned : tuple of int
+        Ids of the faces turned.
+    """
+    if not (options.orient_faces or options.occlusion):
+        return part, None, ()
+    from scanplan.visibility.orientation import orient_outward
+    from scanplan.visibility.scene import Scene
+
+    tol = scene_tolerance_mm(part)
+    own = Scene.from_part_mesh(part.tessellate(tol), tessellation_tol_mm=tol, name=name)
+    turned: tuple[int, ...] = ()
+    if options.orient_faces:
+        part, turned = orient_outward(part, own)
+    if not options.occlusion:
+        return part, None, turned
+    return part, (own.with_objects(objects) if objects else own), turned
+
+
+@dataclass(frozen=True, eq=False)
+class FacePlans:
+    """The faces' plans of a part before they are gathered into a :class:`Plan`.
+
+    Attributes
+    ----------
+    part : Part
+        The part as planned (faces turned outward where the file does not orient them).
+    face_plans : tuple of FacePlan
+        In the order of the chosen faces (faces that could not be planned left out).
+    scene : Scene or None
+        The scene the faces were planned in (``options.occlusion``).
+    reach : Reach
+    turned : tuple of int
+        Faces turned to face outwards.
+    warnings : tuple of str
+    chosen : tuple of int
+        The face ids asked for.
+    """
+
+    part: object
+    face_plans: tuple
+    scene: object
+    reach: Reach
+    turned: tuple
+    warnings: tuple
+    chosen: tuple
+
+
+def plan_faces(
+    part,
+    sensor: Sensor,
+    options: PlanOptions | None = None,
+    *,
+    faces: Sequence[int] | None = None,
+    scene_objects: Sequence = (),
+    scene_name: str = "",
+    progress: Callable[[int, int, int], None] | None = None,
+) -> FacePlans:
+    """Plan the chosen faces of a part in its own frame (:func:`plan_part` without the plan file).
+
+    Parameters as for :func:`plan_part`.
+    """
+    options = options or PlanOptions()
+    if not part.faces:
+        raise PlanningError(f"{part.path or 'part'}: the part has no faces to plan")
+    chosen = list(dict.fromkeys(int(f) for f in faces)) if faces else [f.id for f in part.faces]
+    for fid in chosen:
+        part.face(fid)  # raises with the list of ids
+    warnings: list[str] = []
+    diag = part.diagonal_mm
+    if diag > options.max_extent_ratio * sensor.standoff_max_mm:
+        message = (
+            f"the part spans {diag:.0f} mm, {diag / sensor.standoff_max_mm:.0f} times the sensor's far field "
+            f"({sensor.standoff_max_mm:g} mm) (file unit {part.unit_name}, factor {part.unit_factor_mm:g}); check the units"
+        )
+        if not options.allow_large:
+            raise PlanningError(f"{part.path or 'part'}: {message}, or allow large parts explicitly")
+        warnings.append(message)
+    elif diag < 0.01 * sensor.standoff_min_mm:
+        warnings.append(f"the part spans only {diag:.4f} mm; check the file's units")
+    reach = Reach()
+    if options.reach == "sphere":
+        voxels = part_voxels(part, options.voxel_mm)
+        center, radius = voxels.bounding_sphere
+        reach = Reach(center_mm=center, radius_mm=radius)
+    if scene_objects and not options.occlusion:
+        warnings.append("the scene's objects are ignored: occlusion handling is off")
+    placed, scene, turned = part_scene(part, options, scene_objects, scene_name)
+    if turned:
+        shown = ", ".join(str(i) for i in turned[:12]) + (", ..." if len(turned) > 12 else "")
+        warnings.append(f"{len(turned)} faces turned to face outwards (the file does not say which side is outside): {shown}")
+    cache = _NLPCache(sensor, options)
+    face_plans: list[FacePlan] = []
+    for k, fid in enumerate(chosen):
+        face = placed.face(fid)
+        try:
+            face_plans.append(plan_face(face, sensor, options, reach=reach, nlp_cache=cache, scene=scene))
+        except (PlanningError, GeometryError) as exc:
+            warnings.append(f"face {fid} not planned: {exc}")
+        if progress is not None:
+            progress(k + 1, len(chosen), fid)
+    return FacePlans(placed, tuple(face_plans), scene, reach, turned, tuple(warnings), tuple(chosen))
+
+
 def plan_part(
     part,
     sensor: Sensor,
@@ -70,6 +197,8 @@ def plan_part(
     *,
     faces: Sequence[int] | None = None,
     pose: np.ndarray | None = None,
+    scene_objects: Sequence = (),
+    scene_name: str = "",
     progress: Callable[[int, int, int], None] | None = None,
 ) -> Plan:
     """Plan the digitization of a part.
@@ -84,6 +213,11 @@ def plan_part(
         voxel model and the reach sphere.
     pose : (4, 4) float, optional
         Part-to-machine transform; the plan is then given in the machine frame.
+    scene_objects : sequence of BoxObject, CylinderObject, MeshObject
+        What stands around the part (table, fixture, clamps), in the part's frame
+        (:func:`scanplan.visibility.scene.read_scene_objects`); with
+        ``options.occlusion`` they hide surfaces and stop the head like the part.
+    scene_name : str
     progress : callable, optional
         Called as ``progress(done, total, face_id)`` after each face.
 
@@ -92,46 +226,21 @@ def plan_part(
     Plan
     """
     options = options or PlanOptions()
-    if not part.faces:
-        raise PlanningError(f"{part.path or 'part'}: the part has no faces to plan")
     matrix = np.eye(4) if pose is None else np.asarray(pose, dtype=float)
     if pose is not None:
         part.transformed(matrix)  # validates the pose as a rigid motion
-    placed = part
-    chosen = list(dict.fromkeys(int(f) for f in faces)) if faces else [f.id for f in placed.faces]
-    for fid in chosen:
-        placed.face(fid)  # raises with the list of ids
-    warnings: list[str] = []
-    diag = placed.diagonal_mm
-    if diag > options.max_extent_ratio * sensor.standoff_max_mm:
-        message = (
-            f"the part spans {diag:.0f} mm, {diag / sensor.standoff_max_mm:.0f} times the sensor's far field "
-            f"({sensor.standoff_max_mm:g} mm) (file unit {part.unit_name}, factor {part.unit_factor_mm:g}); check the units"
-        )
-        if not options.allow_large:
-            raise PlanningError(f"{part.path or 'part'}: {message}, or allow large parts explicitly")
-        warnings.append(message)
-    elif diag < 0.01 * sensor.standoff_min_mm:
-        warnings.append(f"the part spans only {diag:.4f} mm; check the file's units")
-    reach = Reach()
-    if options.reach == "sphere":
-        voxels = part_voxels(placed, options.voxel_mm)
-        center, radius = voxels.bounding_sphere
-        reach = Reach(center_mm=center, radius_mm=radius)
-    cache = _NLPCache(sensor, options)
-    face_plans: list[FacePlan] = []
-    for k, fid in enumerate(chosen):
-        face = placed.face(fid)
-        try:
-            face_plans.append(plan_face(face, sensor, options, reach=reach, nlp_cache=cache))
-        except (PlanningError, GeometryError) as exc:
-            warnings.append(f"face {fid} not planned: {exc}")
-        if progress is not None:
-            progress(k + 1, len(chosen), fid)
+    planned = plan_faces(part, sensor, options, faces=faces, scene_objects=scene_objects, scene_name=scene_name,
+                         progress=progress)
+    face_plans, reach, scene, turned = planned.face_plans, planned.reach, planned.scene, planned.turned
+    warnings, chosen = list(planned.warnings), list(planned.chosen)
     vps, results = face_results_from_plans(face_plans)
     if pose is not None:
         vps = [_moved(vp, matrix) for vp in vps]
     opts = {**options.to_dict(), "reach_sphere": {"center_mm": list(_vec(reach.center_mm)), "radius_mm": _r(reach.radius_mm)}}
+    if scene is not None:
+        opts["scene"] = {"name": scene_name, "objects": [o.name for o in scene_objects],
+                         "tessellation_tol_mm": _r(scene.tessellation_tol_mm)}
+    opts["faces_turned"] = list(turned)
     return assemble_plan(part, sensor, opts, matrix, pose is not None, chosen, vps, results, warnings, options.accuracy_sigma_mm)
 
 

@@ -29,6 +29,7 @@ def predict_faces(
     viewpoints: Sequence[PlanViewpoint],
     options: PlanOptions,
     reach=None,
+    scene=None,
 ) -> list[FaceResult]:
     """Best modelled variance of every bitmap cell of every face over the viewpoints.
 
@@ -40,6 +41,11 @@ def predict_faces(
         Poses and scan moves (``scan_offsets_mm`` along each travel axis).
     options : PlanOptions
         Bitmap spacing and the accuracy specification.
+    reach : Reach, optional
+    scene : scanplan.visibility.scene.Scene, optional
+        Where given, a cell counts as measured only if the sight lines from the
+        slid pose are free (:func:`scanplan.planning.occlusion.cells_visible`),
+        and cells lost to the scene are reported ``occluded``.
 
     Returns
     -------
@@ -53,8 +59,15 @@ def predict_faces(
     for face in faces:
         spacing = options.bitmap_spacing_mm or _auto_spacing(face.surface, face.domain)
         bitmap = face_bitmap(face.surface, face.domain, spacing)
-        var, vp_idx, _, _ = scan_accuracy(sensor, poses, travel, bitmap.points, bitmap.normals, scan_ranges=ranges)
-        reason = _classify(sensor, options, bitmap, var, reach)
+        visible = None
+        if scene is not None:
+            from scanplan.planning.occlusion import cells_visible
+
+            def visible(slid, points, face_id=face.id):
+                return cells_visible(scene, sensor, face_id, slid, points)
+        acc = scan_accuracy(sensor, poses, travel, bitmap.points, bitmap.normals, scan_ranges=ranges, visible=visible)
+        var, vp_idx = acc.best_var, acc.best_vp
+        reason = _classify(sensor, options, bitmap, var, reach, open_var=acc.open_var, scene=scene)
         results.append(FaceResult(face.id, bitmap, var, vp_idx, _uncovered_regions(face.id, bitmap, reason), 1, reason))
     return results
 

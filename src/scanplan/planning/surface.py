@@ -24,7 +24,9 @@ The strategy is that of Prieto et al. (1999), sections 4.2 and 4.3:
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from typing import NamedTuple
 
 import numpy as np
 from scipy import ndimage
@@ -37,7 +39,7 @@ from scanplan.planning.options import PlanOptions
 from scanplan.planning.sweep import RegionFrame, band_of, choose_sweep, make_passes, split_by_normals
 from scanplan.sensor import Sensor, measure
 
-__all__ = ["PlannedViewpoint", "UncoveredRegion", "FacePlan", "plan_face", "scan_accuracy", "REASONS"]
+__all__ = ["PlannedViewpoint", "UncoveredRegion", "FacePlan", "plan_face", "scan_accuracy", "ScanAccuracy", "REASONS"]
 
 #: Why a region cannot be digitized.
 #: ``not_covered``: digitizable, but left out once the plan met its coverage goal.
@@ -65,6 +67,13 @@ class PlannedViewpoint:
     scan_offsets_mm : (2,) float
         Start and end of its scanning move along its own travel axis, relative to
         its position: the sensor scans from ``position + s0 t`` to ``position + s1 t``.
+    cut_rounds : int
+        Rounds of occlusion cuts its program took (0 without a scene).
+    tilt_deg : float, degrees
+        Tilt of the fallback that freed it (0 when not used).
+    objective_free_mm2 : float, mm^2
+        Objective of its program before any cut or tilt (equal to ``objective_mm2``
+        without a scene): the difference is the accuracy given up for the detour.
     """
 
     pose: np.ndarray
@@ -75,6 +84,9 @@ class PlannedViewpoint:
     objective_mm2: float
     status: str
     scan_offsets_mm: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    cut_rounds: int = 0
+    tilt_deg: float = 0.0
+    objective_free_mm2: float = float("nan")
 
 
 @dataclass(frozen=True, eq=False)
@@ -120,6 +132,9 @@ class FacePlan:
     regions : int
         Regions the face was split into.
     region_frames : tuple of RegionFrame
+    dropped_stations : int
+        Stations left out: program infeasible, or (with a scene) head still
+        colliding or every target hidden.
     """
 
     face_id: int
@@ -131,6 +146,7 @@ class FacePlan:
     uncovered: tuple[UncoveredRegion, ...]
     regions: int
     region_frames: tuple[RegionFrame, ...] = field(default=())
+    dropped_stations: int = 0
 
     @property
     def area_mm2(self) -> float:
@@ -206,6 +222,16 @@ def section_points(surface, domain, uv_seed: np.ndarray, e: np.ndarray, t: np.nd
 # ----------------------------------------------------------------------------- accuracy
 
 
+class ScanAccuracy(NamedTuple):
+    """What :func:`scan_accuracy` finds (fields in its Returns section)."""
+
+    best_var: np.ndarray
+    best_vp: np.ndarray
+    nearest_beta: np.ndarray
+    offsets: np.ndarray
+    open_var: np.ndarray
+
+
 def scan_accuracy(
     sensor: Sensor,
     poses: np.ndarray,
@@ -215,7 +241,8 @@ def scan_accuracy(
     *,
     scan_ranges: np.ndarray | None = None,
     members: list[np.ndarray] | None = None,
-):
+    visible: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+) -> ScanAccuracy:
     """Best variance and viewpoint per point for sensors scanning along their travel axes.
 
     Viewpoint ``i`` holds its orientation and moves along its travel axis ``t_i``
@@ -233,20 +260,29 @@ def scan_accuracy(
         Unbounded when not given.
     members : list of (k_i,) int, optional
         Points each viewpoint may measure (all by default).
+    visible : callable, optional
+        ``visible(slid_poses (m, 7), points (m, 3)) -> (m,) bool``: whether the
+        sensor at each slid pose sees the point (the scene's sight lines,
+        :func:`scanplan.planning.occlusion.cells_visible`); every point visible
+        when not given.
 
     Returns
     -------
-    best_var : (n,) float
-        Least modelled variance, ``inf`` where no viewpoint measures the point.
-    best_vp : (n,) int
-        Viewpoint achieving it, -1 where none.
-    nearest_beta : (n,) float
-        Least |beta| over the viewpoints that face the point within the depth of field.
-    offsets : (v, 2) float, mm
-        Extent along each viewpoint's travel axis of the points it measures.
+    ScanAccuracy
+        best_var : (n,) float
+            Least modelled variance, ``inf`` where no viewpoint measures the point.
+        best_vp : (n,) int
+            Viewpoint achieving it, -1 where none.
+        nearest_beta : (n,) float
+            Least |beta| over the viewpoints that face the point within the depth of field.
+        offsets : (v, 2) float, mm
+            Extent along each viewpoint's travel axis of the points it measures.
+        open_var : (n,) float
+            ``best_var`` as if nothing blocked the sight lines (equal to it without ``visible``).
     """
     n = points.shape[0]
     best = np.full(n, np.inf)
+    open_best = np.full(n, np.inf)
     best_vp = np.full(n, -1)
     nearest_beta = np.full(n, np.inf)
     offsets = np.zeros((len(poses), 2))
@@ -262,6 +298,13 @@ def scan_accuracy(
         slide = along if scan_ranges is None else np.clip(along, scan_ranges[i, 0], scan_ranges[i, 1])
         meas = measure(sensor, pose, p - np.outer(slide, ti), normals[sel])
         ok = meas.in_view & (np.abs(meas.alpha_deg) <= sensor.alpha_max_deg) & (np.abs(meas.beta_deg) <= sensor.beta_max_deg)
+        open_var = np.where(ok, meas.variance_mm2, np.inf)
+        open_best[sel] = np.minimum(open_best[sel], open_var)
+        if visible is not None and np.any(ok):
+            idx = np.flatnonzero(ok)
+            slid = np.tile(pose, (idx.size, 1))
+            slid[:, :3] += slide[idx, None] * ti[None, :]
+            ok[idx[~visible(slid, p[idx])]] = False
         var = np.where(ok, meas.variance_mm2, np.inf)
         if np.any(ok):
             offsets[i] = along[ok].min(), along[ok].max()
@@ -269,7 +312,7 @@ def scan_accuracy(
         best[sel[better]] = var[better]
         best_vp[sel[better]] = i
         nearest_beta[sel] = np.minimum(nearest_beta[sel], np.abs(meas.beta_deg))
-    return best, best_vp, nearest_beta, offsets
+    return ScanAccuracy(best, best_vp, nearest_beta, offsets, open_best)
 
 
 # ----------------------------------------------------------------------------- the face planner
@@ -313,7 +356,8 @@ def _line_targets(surface, domain, bitmap_uv, points, frame: RegionFrame, band_c
     return uv[fill], pts[fill]
 
 
-def plan_face(face, sensor: Sensor, options: PlanOptions, reach: Reach | None = None, nlp_cache: _NLPCache | None = None) -> FacePlan:
+def plan_face(face, sensor: Sensor, options: PlanOptions, reach: Reach | None = None, nlp_cache: _NLPCache | None = None,
+              scene=None) -> FacePlan:
     """Plan one face (module docstring).
 
     Parameters
@@ -324,6 +368,11 @@ def plan_face(face, sensor: Sensor, options: PlanOptions, reach: Reach | None = 
     reach : Reach, optional
     nlp_cache : optional
         Shared viewpoint programs (built once per plan).
+    scene : scanplan.visibility.scene.Scene, optional
+        The part and the objects around it, in the face's frame: stations are cut
+        free of occlusions and head collisions, scanning moves kept free, and cells
+        count as measured only where the sight lines are free
+        (:mod:`scanplan.planning.occlusion`).
 
     Returns
     -------
@@ -345,8 +394,16 @@ def plan_face(face, sensor: Sensor, options: PlanOptions, reach: Reach | None = 
 
     all_vps: list[PlannedViewpoint] = []
     best_var = np.full(n, np.inf)
+    open_var = np.full(n, np.inf)
     best_vp = np.full(n, -1)
     frames: list[RegionFrame] = []
+    dropped = 0
+    visible = None
+    if scene is not None:
+        from scanplan.planning import occlusion
+
+        def visible(poses, points):
+            return occlusion.cells_visible(scene, sensor, face.id, poses, points)
 
     for region in range(labels.max() + 1):
         cells = np.flatnonzero(labels == region)
@@ -372,8 +429,18 @@ def plan_face(face, sensor: Sensor, options: PlanOptions, reach: Reach | None = 
                 for si, tau_st in enumerate(ps.station_tau):
                     uv_t, p_t = _line_targets(surface, domain, bitmap.uv[cells], pts, frame, band_cells, tau_st, strip, options.n_targets)
                     n_t = surface_normals(surface, uv_t[:, 0], uv_t[:, 1])
-                    sol = cache.nlp.solve(p_t, n_t, reach=reach)
-                    if not sol.optimal:
+                    rounds, tilt = 0, 0.0
+                    if scene is None:
+                        sol = cache.nlp.solve(p_t, n_t, reach=reach)
+                        first = sol.objective
+                        kept = sol.optimal
+                    else:
+                        placed = occlusion.place_station(cache.nlp, sensor, scene, surface, uv_t, p_t, n_t, reach,
+                                                         cut_rounds=options.cut_rounds, clearance_mm=options.clearance_mm)
+                        sol, kept = placed.solution, placed.kept
+                        first = placed.report.objective_first_mm2
+                        rounds, tilt = placed.report.rounds, placed.report.tilt_deg
+                    if not kept:
                         infeasible += 1
                         continue
                     vps.append(
@@ -385,23 +452,32 @@ def plan_face(face, sensor: Sensor, options: PlanOptions, reach: Reach | None = 
                             travel_range_mm=np.array([ps.segment_edges[si], ps.segment_edges[si + 1]]),
                             objective_mm2=float(sol.objective),
                             status=sol.status,
+                            cut_rounds=int(rounds),
+                            tilt_deg=float(tilt),
+                            objective_free_mm2=float(first),
                         )
                     )
                     travel_axes.append(sol.frame[:, 0])
             members = [np.flatnonzero((tau >= vp.travel_range_mm[0]) & (tau <= vp.travel_range_mm[1])) for vp in vps]
             poses = np.array([vp.pose for vp in vps]).reshape(-1, 7)
-            var, vp_idx, near_beta, offsets = scan_accuracy(
-                sensor, poses, np.array(travel_axes).reshape(-1, 3), pts, nrm, members=members
-            )
+            axes = np.array(travel_axes).reshape(-1, 3)
+            acc = scan_accuracy(sensor, poses, axes, pts, nrm, members=members, visible=visible)
             # the cells stand for squares about one spacing wide: scan half a cell beyond the outer centres
             half_cell = 0.5 * float(np.sqrt(np.median(w)))
-            vps = [replace(vp, scan_offsets_mm=offsets[i] + [-half_cell, half_cell]) for i, vp in enumerate(vps)]
+            ranges = acc.offsets + [-half_cell, half_cell]
+            if scene is not None and len(vps):
+                free = np.array([occlusion.free_scan_range(scene, sensor, poses[i], axes[i], ranges[i]) for i in range(len(vps))])
+                if not np.allclose(free, ranges):
+                    acc = scan_accuracy(sensor, poses, axes, pts, nrm, members=members, visible=visible, scan_ranges=free)
+                    ranges = np.clip(acc.offsets + [-half_cell, half_cell], free[:, :1], free[:, 1:])
+            var, vp_idx, near_beta = acc.best_var, acc.best_vp, acc.nearest_beta
+            vps = [replace(vp, scan_offsets_mm=ranges[i]) for i, vp in enumerate(vps)]
             fail = ~np.isfinite(var)
             if spec_var is not None:
                 fail |= var > spec_var * (1 + 1e-9)
             fail_share = float(w[fail].sum() / w.sum())
             if best_round is None or fail_share < best_round[0] - 1e-12:
-                best_round = (fail_share, vps, var, vp_idx)
+                best_round = (fail_share, vps, var, vp_idx, acc.open_var, infeasible)
                 stall = 0
             else:
                 stall += 1
@@ -418,13 +494,15 @@ def plan_face(face, sensor: Sensor, options: PlanOptions, reach: Reach | None = 
                 b = max(min(b, longest) / 2, b_min)
             else:
                 break
-        _, vps, var, vp_idx = best_round
+        _, vps, var, vp_idx, var_open, n_dropped = best_round
         offset = len(all_vps)
         all_vps.extend(vps)
         best_var[cells] = var
+        open_var[cells] = var_open
         best_vp[cells] = np.where(vp_idx >= 0, vp_idx + offset, -1)
+        dropped += n_dropped
 
-    reason = _classify(sensor, options, bitmap, best_var, reach)
+    reason = _classify(sensor, options, bitmap, best_var, reach, open_var=open_var, scene=scene)
     uncovered = _uncovered_regions(face.id, bitmap, reason)
     return FacePlan(
         face_id=face.id,
@@ -436,11 +514,20 @@ def plan_face(face, sensor: Sensor, options: PlanOptions, reach: Reach | None = 
         uncovered=uncovered,
         regions=int(labels.max() + 1),
         region_frames=tuple(frames),
+        dropped_stations=dropped,
     )
 
 
-def _classify(sensor: Sensor, options: PlanOptions, bitmap: FaceBitmap, best_var: np.ndarray, reach: Reach | None) -> np.ndarray:
-    """Reason each failing cell cannot be digitized to specification."""
+def _classify(sensor: Sensor, options: PlanOptions, bitmap: FaceBitmap, best_var: np.ndarray, reach: Reach | None,
+              *, open_var: np.ndarray | None = None, scene=None) -> np.ndarray:
+    """Reason each failing cell cannot be digitized to specification.
+
+    In this order: ``out_of_reach`` (no pose within the incidence limits and the
+    depth of field lies outside the reach sphere); ``occluded`` (with a scene: a
+    viewpoint of the plan would measure it to specification but for the scene, or
+    no sight line within the incidence limits reaches it); ``accuracy_unreachable``
+    (measured, or the sensor's floor, above the specification); ``not_covered``.
+    """
     n = best_var.size
     reason = np.full(n, "", dtype=object)
     spec_var = None if options.accuracy_sigma_mm is None else options.accuracy_sigma_mm**2
@@ -471,6 +558,17 @@ def _classify(sensor: Sensor, options: PlanOptions, bitmap: FaceBitmap, best_var
                 b_ok = np.all((pos >= reach.box_min_mm) & (pos <= reach.box_max_mm), axis=1)
                 reachable |= r_ok & b_ok
     out = np.where(~reachable, "out_of_reach", "")
+    if scene is not None:
+        from scanplan.planning.occlusion import hidden_cells
+
+        would = np.isfinite(open_var[fail]) if open_var is not None else np.zeros(p.shape[0], dtype=bool)
+        if spec_var is not None and open_var is not None:
+            would &= open_var[fail] <= spec_var * (1 + 1e-9)
+        unseen = would  # every cell here fails: blocked where it would otherwise pass
+        todo = np.flatnonzero((out == "") & ~unseen)
+        hidden = np.zeros(p.shape[0], dtype=bool)
+        hidden[todo] = hidden_cells(scene, sensor, p[todo], nrm[todo])
+        out = np.where((out == "") & (unseen | hidden), "occluded", out)
     measured = np.isfinite(best_var[fail])
     if spec_var is not None:
         out = np.where((out == "") & (floor > spec_var), "accuracy_unreachable", out)

@@ -608,7 +608,9 @@ def blocked_points(scene: Scene, poses: np.ndarray, points: np.ndarray, face_ids
             out |= sight.blocked(starts, ends)
             continue
         hits = sight.hits(starts, ends)
-        hit_face = np.where(hits.object_index == 0, scene.face_ids[np.clip(hits.triangle, 0, None)], -1)
+        on_part = (hits.object_index == 0) & (hits.triangle >= 0)
+        hit_face = np.full(m, -1)
+        hit_face[on_part] = scene.face_ids[hits.triangle[on_part]]
         own = hits.blocked & (hit_face == face_ids) & (hits.distance_mm <= 3.0 * tol)
         again = np.flatnonzero(own)
         blocked = hits.blocked.copy()
