@@ -10,11 +10,13 @@ move.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from functools import partial
 
 import numpy as np
 
 from scanplan.frames import viewpoint_frames
 from scanplan.planning.bitmap import face_bitmap
+from scanplan.planning.occlusion import cells_visible
 from scanplan.planning.part import FaceResult, PlanViewpoint
 from scanplan.planning.surface import _auto_spacing, _classify, _uncovered_regions, scan_accuracy
 from scanplan.planning.options import PlanOptions
@@ -59,12 +61,7 @@ def predict_faces(
     for face in faces:
         spacing = options.bitmap_spacing_mm or _auto_spacing(face.surface, face.domain)
         bitmap = face_bitmap(face.surface, face.domain, spacing)
-        visible = None
-        if scene is not None:
-            from scanplan.planning.occlusion import cells_visible
-
-            def visible(slid, points, face_id=face.id):
-                return cells_visible(scene, sensor, face_id, slid, points)
+        visible = None if scene is None else partial(cells_visible, scene, sensor, face.id)
         acc = scan_accuracy(sensor, poses, travel, bitmap.points, bitmap.normals, scan_ranges=ranges, visible=visible)
         var, vp_idx = acc.best_var, acc.best_vp
         reason = _classify(sensor, options, bitmap, var, reach, open_var=acc.open_var, scene=scene)

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from functools import partial
 from typing import NamedTuple
 
 import numpy as np
@@ -402,8 +403,7 @@ def plan_face(face, sensor: Sensor, options: PlanOptions, reach: Reach | None = 
     if scene is not None:
         from scanplan.planning import occlusion
 
-        def visible(poses, points):
-            return occlusion.cells_visible(scene, sensor, face.id, poses, points)
+        visible = partial(occlusion.cells_visible, scene, sensor, face.id)
 
     for region in range(labels.max() + 1):
         cells = np.flatnonzero(labels == region)
