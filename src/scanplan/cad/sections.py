@@ -635,8 +635,9 @@ def _parse_parameters(entries: dict[int, DirectoryEntry], lines: list[str],
                 notes.add("line-count", f"DE {number}'s parameter record runs past its "
                                         f"{entry.parameter_line_count} lines")
                 stop = more
+        pointer = "%8d" % number  # columns 65-72 as writers fill them
         for offset, line in enumerate(lines[begin:stop]):
-            if _back_pointer(line) != number:
+            if line[_P_WIDTH:72] != pointer and _back_pointer(line) != number:
                 notes.add("back-pointer", f"line {first_line + begin + offset}: columns "
                                           f"66-72 {line[65:72]!r} do not point back to "
                                           f"DE {number}")

@@ -153,4 +153,10 @@ def adaptive_parameters_many(
     all_t, all_owner = np.concatenate(accepted_t), np.concatenate(accepted_owner)
     if k == 1:
         return [np.unique(all_t)]
-    return [np.unique(all_t[all_owner == i]) for i in range(k)]
+    # per curve, its parameters sorted without repeats (np.unique of each), all in one sort
+    order = np.lexsort((all_t, all_owner))
+    t_sorted, owner_sorted = all_t[order], all_owner[order]
+    keep = np.ones(t_sorted.size, dtype=bool)
+    keep[1:] = (t_sorted[1:] != t_sorted[:-1]) | (owner_sorted[1:] != owner_sorted[:-1])
+    t_sorted, owner_sorted = t_sorted[keep], owner_sorted[keep]
+    return np.split(t_sorted, np.cumsum(np.bincount(owner_sorted, minlength=k))[:-1])
