@@ -344,13 +344,70 @@ def _split_sections(data: bytes, path: str, notes: _Notes
     while lines and not lines[-1].strip(" \r"):
         lines.pop()
     _reject_other_forms(data, lines[0], path)
-    records: dict[str, list[str]] = {letter: [] for letter in _SECTIONS}
-    first: dict[str, int] = {}
-    order = -1
     # without control characters besides the line ends, a record of exactly 80 columns
     # needs no _fixed_width; without any non-ASCII byte none needs the column search
     plain = _CONTROL_RE.search(text.replace("\r\n", "").replace("\n", "")) is None
     ascii_text = text.isascii()
+    quick = _well_formed_sections(lines) if plain and ascii_text else None
+    if quick is None:
+        records, first = _sections_line_by_line(lines, path, notes, plain, ascii_text)
+    else:
+        records, first = quick
+    if "T" not in first:
+        last = _SECTIONS[max(_RANKS[letter] for letter in first)]
+        raise IgesError(f"truncated file: it ends in the {_SECTION_NAMES[last]} "
+                        f"section without a terminate record", path=path, section=last,
+                        line=len(lines))
+    if "S" not in first:
+        notes.add("no-start", "no start section")
+    if len(records["D"]) % 2:
+        raise IgesError(f"odd number of directory entry records ({len(records['D'])}): "
+                        f"each entry takes two", path=path, section="D",
+                        line=first["D"] + len(records["D"]) - 1)
+    return records, first
+
+
+_SECTION_ORDER_RE = re.compile("(S*)(G+)(D*)(P*)(T)")
+
+
+def _well_formed_sections(lines: list[str]) -> tuple[dict[str, list[str]], dict[str, int]] | None:
+    """The records of a file whose every line is well formed, or None for the line-by-line path.
+
+    Well formed: 80 columns (a CR before the line feed allowed), the section letters
+    in the order S, G, D, P and one T at the end, and each section's sequence
+    numbers 1, 2, ... all right-aligned or all zero-filled.  The caller has checked
+    that the text is ASCII without control characters.  Anything else goes line by
+    line (:func:`_sections_line_by_line`), which reports the first fault.
+    """
+    recs = [raw if len(raw) == _COLUMNS else raw[:_COLUMNS] if len(raw) == _COLUMNS + 1 and raw[-1] == "\r"
+            else None for raw in lines]
+    if None in recs:
+        return None
+    order = _SECTION_ORDER_RE.fullmatch("".join([r[72] for r in recs]))
+    if order is None:
+        return None
+    records: dict[str, list[str]] = {letter: [] for letter in _SECTIONS}
+    first: dict[str, int] = {}
+    for group, letter in enumerate(_SECTIONS, start=1):
+        start, stop = order.span(group)
+        if start == stop:
+            continue
+        block = recs[start:stop]
+        numbers = [r[73:80] for r in block]
+        if numbers != [_SEQUENCE_FORMS[0] % k for k in range(1, len(block) + 1)] and \
+                numbers != [_SEQUENCE_FORMS[1] % k for k in range(1, len(block) + 1)]:
+            return None
+        records[letter] = block
+        first[letter] = start + 1
+    return records, first
+
+
+def _sections_line_by_line(lines: list[str], path: str, notes: _Notes, plain: bool, ascii_text: bool
+                           ) -> tuple[dict[str, list[str]], dict[str, int]]:
+    """Records and first lines of the sections, checking every line in order."""
+    records: dict[str, list[str]] = {letter: [] for letter in _SECTIONS}
+    first: dict[str, int] = {}
+    order = -1
     for index, raw in enumerate(lines):
         number = index + 1
         if plain and (len(raw) == _COLUMNS or (len(raw) == _COLUMNS + 1 and raw[-1] == "\r")):
@@ -392,17 +449,6 @@ def _split_sections(data: bytes, path: str, notes: _Notes
             raise IgesError(f"bad sequence number {line[73:80]!r} in columns 74-80: "
                             f"expected {expected}", path=path, section=letter, line=number)
         records[letter].append(line)
-    if "T" not in first:
-        last = _SECTIONS[order]
-        raise IgesError(f"truncated file: it ends in the {_SECTION_NAMES[last]} "
-                        f"section without a terminate record", path=path, section=last,
-                        line=len(lines))
-    if "S" not in first:
-        notes.add("no-start", "no start section")
-    if len(records["D"]) % 2:
-        raise IgesError(f"odd number of directory entry records ({len(records['D'])}): "
-                        f"each entry takes two", path=path, section="D",
-                        line=first["D"] + len(records["D"]) - 1)
     return records, first
 
 
