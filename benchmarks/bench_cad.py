@@ -74,23 +74,36 @@ def _load(path: Path):
 
 
 def bench_file(path: Path, repeat: int, occt) -> dict:
-    """Times of one file, s; ``None`` where a step failed (with the reason in ``error``)."""
+    """Times of one file, s; ``None`` where a step failed (with the reason in ``error``).
+
+    Open CASCADE's read and ours alternate, run by run, so that the best of each
+    comes from the same stretch of machine load (other processes share the cores).
+    """
     row = {"file": path.name, "error": ""}
-    shapes = [occt.read_occt(path) for _ in range(repeat)]
-    shape = shapes[-1]
-    row["occt_read_s"] = min(s.read_s for s in shapes)
+    occt_read, load, shape, part = [], [], None, None
+    for _ in range(repeat):
+        shape = occt.read_occt(path)
+        occt_read.append(shape.read_s)
+        if row["error"]:
+            continue
+        try:
+            start = time.perf_counter()
+            part = _load(path)
+            load.append(time.perf_counter() - start)
+        except Exception as error:  # a benchmark records a failing step and goes on
+            row["error"] = f"{type(error).__name__}: {error}"[:120]
+    row["occt_read_s"] = min(occt_read)
     row["faces_occt"] = shape.n_faces
     tolerance = TESSELLATION_REL * shape.diagonal_mm
     row["occt_mesh_s"] = min(shape.tessellate(tolerance).mesh_s for _ in range(repeat))
-    try:
-        row["load_s"], part = _best(lambda: _load(path), repeat)
-        row["faces"] = len(part.faces)
-        row["mesh_s"], _ = _best(lambda: part.tessellate(tolerance), repeat)
-    except Exception as error:  # a benchmark records a failing step and goes on
-        row.setdefault("load_s", None)
-        row.setdefault("faces", None)
-        row["mesh_s"] = None
-        row["error"] = f"{type(error).__name__}: {error}"[:120]
+    row["load_s"] = min(load) if load and not row["error"] else None
+    row["faces"] = len(part.faces) if row["load_s"] is not None else None
+    row["mesh_s"] = None
+    if row["load_s"] is not None:
+        try:
+            row["mesh_s"], _ = _best(lambda: part.tessellate(tolerance), repeat)
+        except Exception as error:  # a benchmark records a failing step and goes on
+            row["error"] = f"{type(error).__name__}: {error}"[:120]
     return row
 
 
@@ -213,7 +226,8 @@ def main(argv: list[str] | None = None) -> None:
     met = [r for r in rows if r.get("load_s") is not None and r["load_s"] <= LOAD_GOAL * r["occt_read_s"]]
     notes = (
         f"Files from `{source.relative_to(ROOT.parent) if source == SHARED else source.relative_to(ROOT)}`; "
-        f"best of {args.repeat} runs, wall time. Tessellation at a chordal tolerance of "
+        f"best of {args.repeat} runs, wall time (Open CASCADE's read and ours alternating run by run). "
+        f"Tessellation at a chordal tolerance of "
         f"{TESSELLATION_REL:g} x bounding-box diagonal for both; Open CASCADE's BRepMesh with "
         "ForceFaceDeflection (without it BRepMesh discretizes edges no finer than their tolerance, "
         "up to 55 deflections on these files). OCC read = ReadFile + TransferRoots + OneShape.\n\n"
