@@ -55,11 +55,9 @@ def one(name: str) -> dict:
         tic = time.perf_counter()
         ordered = order_plan(plan, sensor)
         seconds = time.perf_counter() - tic
-        out[key] = {"trajectories": len(plan.trajectories), "viewpoints": len(plan.viewpoints),
-                    "order_s": seconds, **ordered.sequence}
-        out[key].pop("moves")
-        out[key].pop("trajectories")
-        out[key]["reversed"] = sum(t["reversed"] for t in ordered.sequence["trajectories"])
+        row = {k: v for k, v in ordered.sequence.items() if k not in ("moves", "trajectories")}
+        out[key] = {**row, "trajectories": len(plan.trajectories), "viewpoints": len(plan.viewpoints), "order_s": seconds,
+                    "reversed": sum(t["reversed"] for t in ordered.sequence["trajectories"])}
     return out
 
 

@@ -418,7 +418,7 @@ def violated_subtours(x: np.ndarray, *, thresholds=(1e-6, 0.2, 0.5), tol: float 
     return np.array(list(found.values()), dtype=bool).reshape(-1, n_nodes)
 
 
-def relax(cost: np.ndarray, *, mu: float = 0.01, full_arcs_limit: int = 120, candidate_units: int = 10,
+def relax(cost: np.ndarray, *, mu: float = 0.01, full_arcs_limit: int = 30, candidate_units: int = 10,
           rounds: int = 8, max_new_arcs: int = 20) -> OrderingSolution:
     """The relaxation by rounds: solve, price arcs, add violated subtour rows, solve again (section 5).
 
@@ -669,7 +669,7 @@ class Tour:
         return max(0.0, (self.cost_s - self.bound_s) / self.cost_s)
 
 
-def order_nodes(cost: np.ndarray, *, rounds: int = 8, full_arcs_limit: int = 120, candidate_units: int = 10,
+def order_nodes(cost: np.ndarray, *, rounds: int = 8, full_arcs_limit: int = 30, candidate_units: int = 10,
                 mu: float = 0.01) -> Tour:
     """Order trajectories: the relaxation, rounding, local search from it and from file order (sections 3 to 7).
 
