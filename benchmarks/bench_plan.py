@@ -22,7 +22,7 @@ from scanplan import load_part
 from scanplan.errors import PlanningError
 from scanplan.planning.baseline import naive_plan
 from scanplan.planning.options import PlanOptions
-from scanplan.planning.part import plan_part
+from scanplan.planning.part import part_scene, plan_part
 from scanplan.planning.predict import predict_faces, viewpoints_from_plan
 from scanplan.sensor import load_sensor
 
@@ -44,9 +44,11 @@ def one(name: str, sensor) -> dict:
         return {"part": name, "refused": str(exc).split(": ", 1)[-1]}
     t_plan = time.perf_counter() - t0
     base = naive_plan(part, sensor, PlanOptions(reach="none"))
-    faces = part.faces
-    ours = predict_faces(faces, sensor, viewpoints_from_plan(plan), options)
-    naive = predict_faces(faces, sensor, viewpoints_from_plan(base), options)
+    # both predicted alike: faces turned outward as the planner turned them, sight lines through the part
+    oriented, scene, turned = part_scene(part, options)
+    faces = oriented.faces
+    ours = predict_faces(faces, sensor, viewpoints_from_plan(plan), options, scene=scene)
+    naive = predict_faces(faces, sensor, viewpoints_from_plan(base), options, scene=scene)
     w_all = np.concatenate([r.bitmap.weights for r in ours])
     v_ours = np.concatenate([r.best_variance_mm2 for r in ours])
     v_naive = np.concatenate([r.best_variance_mm2 for r in naive])
@@ -68,6 +70,8 @@ def one(name: str, sensor) -> dict:
         "ratio": s_ours / s_naive,
         "predicted_share": plan.summary["share_meeting_spec"],
         "naive_viewpoints": len(base.viewpoints),
+        "turned": len(turned),
+        "occluded": float(sum(u.area_mm2 for u in plan.uncovered if u.reason == "occluded") / part.area_mm2),
     }
 
 
@@ -81,23 +85,26 @@ def main() -> None:
         r = one(name, sensor)
         rows.append(r)
         print(r, flush=True)
-    head = ("| part | faces | planning time (s) | viewpoints | trajectories | coverage | naive coverage "
-            "| mean sigma (um) | naive mean sigma (um) | ratio |\n|---|---|---|---|---|---|---|---|---|---|")
+    head = ("| part | faces (turned) | planning time (s) | viewpoints | trajectories | occluded | coverage | naive coverage "
+            "| mean sigma (um) | naive mean sigma (um) | ratio |\n|---|---|---|---|---|---|---|---|---|---|---|")
     lines = [head]
     for r in rows:
         if "refused" in r:
-            lines.append(f"| {r['part']} | refused: {r['refused']} | | | | | | | | |")
+            lines.append(f"| {r['part']} | refused: {r['refused']} | | | | | | | | | |")
             continue
         lines.append(
-            f"| {r['part']} | {r['faces']} | {r['time_s']:.1f} | {r['viewpoints']} | {r['trajectories']} | "
-            f"{100 * r['coverage']:.2f} % | {100 * r['coverage_naive']:.2f} % | {r['sigma_um']:.3f} | "
+            f"| {r['part']} | {r['faces']} ({r['turned']}) | {r['time_s']:.1f} | {r['viewpoints']} | {r['trajectories']} | "
+            f"{100 * r['occluded']:.2f} % | {100 * r['coverage']:.2f} % | {100 * r['coverage_naive']:.2f} % | {r['sigma_um']:.3f} | "
             f"{r['sigma_naive_um']:.3f} | {r['ratio']:.3f} |"
         )
     table = "\n".join(lines)
     print(table)
     notes = (
         "Coverage: share of the part's area measured by some viewpoint within the sensor's depth of field, fan "
-        "and incidence limits (occlusion not modelled in this table). Mean sigma: area-weighted over the cells "
+        "and incidence limits, with the laser's sight line free of the part (both plans predicted alike, "
+        "`predict_faces` with the part's scene; faces whose normals pointed into the material turned outward "
+        "first, their count in brackets). Occluded: share of the area the plan reports occluded (no sight line "
+        "within the incidence limits, or blocked from the plan's poses). Mean sigma: area-weighted over the cells "
         "both plans measure. The naive plan: axis-aligned boresights, stand-off 205 mm from the bounding box, "
         "raster passes with 10 % overlap. On faces square to an axis the model's floor "
         "(Var(d = 185) + Var(alpha = 0) + Var(beta = 0), sigma 3.24 um) leaves little to gain: the naive plan "

@@ -28,6 +28,7 @@ from scanplan.sensor import load_sensor
 from scanplan.visibility.scene import BoxObject, Scene, read_scene_objects
 
 from analytic_faces import plane_face
+from ray_check import RayCheck, object_meshes
 
 ROOT = Path(__file__).resolve().parents[1]
 PARTS = ROOT / "data" / "parts"
@@ -57,32 +58,15 @@ def _rotation(pose: np.ndarray) -> np.ndarray:
     return Rotation.from_euler("ZYZ", pose[3:6], degrees=True).as_matrix()
 
 
-def _object_meshes(objects) -> list[trimesh.Trimesh]:
-    out = []
-    for obj in objects:
-        rot, center = obj.fcl_pose()
-        m = np.eye(4)
-        m[:3, :3], m[:3, 3] = rot, center
-        if obj.kind == "box":
-            out.append(trimesh.creation.box(extents=obj.size_mm, transform=m))
-        elif obj.kind == "cylinder":
-            out.append(trimesh.creation.cylinder(radius=obj.radius_mm, height=obj.length_mm, sections=128, transform=m))
-        else:
-            out.append(trimesh.Trimesh(obj.vertices, obj.faces, process=False))
-    return out
-
-
 class Checker:
-    """Embree rays (through trimesh) and python-fcl collisions on geometry built here."""
+    """Embree rays (tests/ray_check.py) and python-fcl collisions on geometry built here."""
 
     def __init__(self, part, objects, tolerance_mm: float) -> None:
         import fcl
 
         self.fcl = fcl
-        mesh = part.tessellate(tolerance_mm).mesh
-        self.tolerance_mm = tolerance_mm
-        world = trimesh.util.concatenate([trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)] + _object_meshes(objects))
-        self.rays = trimesh.ray.ray_pyembree.RayMeshIntersector(world)
+        self.sight = RayCheck(part, objects, tolerance_mm)
+        mesh = self.sight.mesh
         bvh = fcl.BVHModel()
         bvh.beginModel(len(mesh.vertices), len(mesh.faces))
         bvh.addSubModel(np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int32))
@@ -94,14 +78,7 @@ class Checker:
             self.obstacles.append(fcl.CollisionObject(geom, fcl.Transform(rot, center)))
 
     def blocked(self, sources: np.ndarray, targets: np.ndarray) -> np.ndarray:
-        """A first hit more than ``max(0.5, 5 tol)`` mm before the target along the ray."""
-        d = targets - sources
-        length = np.linalg.norm(d, axis=1)
-        unit = d / length[:, None]
-        loc, ray, _ = self.rays.intersects_location(sources, unit, multiple_hits=False)
-        first = np.full(len(sources), np.inf)
-        np.minimum.at(first, ray, np.einsum("ij,ij->i", loc - sources[ray], unit[ray]))
-        return first < length - max(0.5, 5 * self.tolerance_mm)
+        return self.sight.blocked(sources, targets)
 
     def head_collides(self, poses: np.ndarray) -> np.ndarray:
         box = SENSOR.head_box_mm
@@ -205,7 +182,7 @@ def test_a_shelf_over_a_plate_hides_what_it_hides():
     scene = Scene(part_tri.reshape(-1, 3), np.arange(6).reshape(2, 3), np.full(2, face.id), (wall,), 0.01)
     plain = plan_face(face, SENSOR, PlanOptions(reach="none"))
     among = plan_face(face, SENSOR, PlanOptions(reach="none"), scene=scene)
-    rays = trimesh.ray.ray_pyembree.RayMeshIntersector(_object_meshes([wall])[0])
+    rays = trimesh.ray.ray_pyembree.RayMeshIntersector(object_meshes([wall])[0])
 
     def blocked_share(fp):
         cells = np.flatnonzero(fp.best_viewpoint >= 0)

@@ -7,6 +7,9 @@ reached during the move (the sensor slides along its travel axis between
 ``scan_start_mm`` and ``scan_end_mm``), the point is inside the fan and the depth of
 field, and the incidence in and across the laser plane is within the limits.
 Points are drawn uniformly on every face, independently of the planner's bitmap.
+Plans made among obstacles (the default) are recomputed with the sight lines cast
+by Embree through trimesh on a tessellation of the test's own (tests/ray_check.py),
+with the planner's beam of finite width.
 """
 
 import json
@@ -24,8 +27,13 @@ from scanplan.planning.options import PlanOptions
 from scanplan.planning.part import plan_part
 from scanplan.sensor import load_sensor
 
+from ray_check import RayCheck
+
 PARTS = Path(__file__).resolve().parents[1] / "data" / "parts"
 SENSOR = load_sensor("nrcc")
+#: The planner's beam: a sight line counts as free when a beam this wide converging
+#: on the point is (formulations/occlusion_cuts.md, section 7a).
+BEAM_MM = 0.5
 
 
 def load(name):
@@ -39,8 +47,11 @@ def paper_variance(d, alpha, beta):
     return 6e-10 * d**2 - 2.22e-7 * d + 2.416e-5 + 3e-6 * np.exp(0.07 * np.abs(alpha)) + 4e-6 * np.exp(0.0415 * np.abs(beta))
 
 
-def recompute(plan_dict, points, normals):
-    """Best variance of each point over the plan's viewpoints (module docstring)."""
+def recompute(plan_dict, points, normals, rays=None):
+    """Best variance of each point over the plan's viewpoints (module docstring).
+
+    With ``rays`` (a :class:`ray_check.RayCheck`), a point counts for a viewpoint
+    only if the segment from the sensor, slid into the point's laser plane, is free."""
     best = np.full(points.shape[0], np.inf)
     for vp in plan_dict["viewpoints"]:
         c = np.array(vp["position_mm"])
@@ -67,6 +78,9 @@ def recompute(plan_dict, points, normals):
             & (np.abs(beta) <= SENSOR.beta_max_deg + 1e-6)
             & (n_rho > 0)
         )
+        if rays is not None and np.any(ok):
+            idx = np.flatnonzero(ok)
+            ok[idx[rays.blocked(c + np.outer(along[idx], t), points[idx], beam_mm=BEAM_MM)]] = False
         var = np.where(ok, paper_variance(d, alpha, beta), np.inf)
         best = np.minimum(best, var)
     return best
@@ -86,10 +100,12 @@ def test_every_face_is_covered_on_99_percent_of_its_digitizable_area(planned):
     from scanplan.geometry.nurbs import surface_normals
 
     predicted = {f["face_id"]: f for f in d["faces"]}
+    rays = RayCheck(part, (), 0.02) if d["options"]["occlusion"] else None
+    turned = set(d["options"]["faces_turned"])
     for face in part.faces:
         uv, pts = face.sample(600, seed=7)
-        nrm = surface_normals(face.surface, uv[:, 0], uv[:, 1])
-        var = recompute(d, pts, nrm)
+        nrm = surface_normals(face.surface, uv[:, 0], uv[:, 1]) * (-1 if face.id in turned else 1)
+        var = recompute(d, pts, nrm, rays)
         share = np.isfinite(var).mean()
         pf = predicted[face.id]
         # the plan's own prediction agrees with the independent recomputation

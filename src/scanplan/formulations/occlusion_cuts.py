@@ -497,6 +497,7 @@ def free_viewpoint(
     backend: str = "fcl",
     tilt_step_deg: float = 5.0,
     fallback_rounds: int = 2,
+    fallback_share: float = 0.0,
 ) -> tuple[Solution, FreeReport]:
     """Solve a viewpoint, then cut it free of occlusions and head collisions (``occlusion_cuts.md``, section 7).
 
@@ -526,6 +527,11 @@ def free_viewpoint(
         The fallback's tilts are multiples of this up to the incidence limit.
     fallback_rounds : int
         Cut rounds at each tilt.
+    fallback_share : float
+        The fallback runs only when, after the cut rounds, more than this share of
+        the targets is blocked but not hidden (or the head collides); 0 runs it for
+        any such target. A planner that lays further passes where cells stay
+        unseen can keep a line that sees most of its targets.
 
     Returns
     -------
@@ -582,7 +588,8 @@ def free_viewpoint(
     if not first.optimal or v0.settled or v0.blind:
         return first, _report(v0, 0, False, 0.0, None, first.objective, solves)
     v, rounds = cut_loop(v0, max_rounds)
-    if v.settled or v.blind:
+    unhidden = np.count_nonzero(v.chk.blocked & ~v.hidden) / pts.shape[0]
+    if v.settled or v.blind or (not v.chk.head_collision and unhidden <= fallback_share):
         return v.sol, _report(v, rounds, False, 0.0, None, first.objective, solves)
 
     best = v

@@ -59,7 +59,8 @@ def _tangents(surface, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def place_station(nlp, sensor, scene: Scene, surface, uv: np.ndarray, targets: np.ndarray, normals: np.ndarray,
-                  reach, *, cut_rounds: int, clearance_mm: float) -> StationResult:
+                  reach, *, cut_rounds: int, clearance_mm: float, tilt_step_deg: float = 10.0,
+                  fallback_share: float = 0.25) -> StationResult:
     """Place one station's viewpoint and free it of the scene (module docstring, step 1).
 
     Parameters
@@ -74,6 +75,12 @@ def place_station(nlp, sensor, scene: Scene, surface, uv: np.ndarray, targets: n
     reach : Reach or None
     cut_rounds : int
     clearance_mm : float, mm
+    tilt_step_deg : float, degrees
+        Step of the fallback's tilts.
+    fallback_share : float
+        The fallback runs only when more than this share of the targets stays
+        blocked (not hidden) after the cut rounds: the cells a kept line misses
+        are left to the planner's further passes.
 
     Returns
     -------
@@ -86,7 +93,8 @@ def place_station(nlp, sensor, scene: Scene, surface, uv: np.ndarray, targets: n
     if tangents is not None and not all(np.all(np.isfinite(t)) for t in tangents):
         tangents = None
     sol, report = free_viewpoint(nlp, sensor, scene, targets, normals, reach, tangents=tangents,
-                                 max_rounds=cut_rounds, margin_mm=clearance_mm)
+                                 max_rounds=cut_rounds, margin_mm=clearance_mm, tilt_step_deg=tilt_step_deg,
+                                 fallback_share=fallback_share)
     kept = bool(sol.optimal and not report.head_collision and report.hidden.size < targets.shape[0])
     return StationResult(sol, report, kept)
 

@@ -61,6 +61,11 @@ class PlanOptions:
         Rounds of occlusion cuts per station before the tilt fallback.
     clearance_mm : float, mm
         Clearance the occlusion cuts ask of sight lines and of the head.
+    gap_rounds : int
+        Among obstacles: rounds of extra stations, one on each patch of cells the
+        passes leave failing (a station's line through the patch), after the passes.
+    gap_stations : int
+        Most extra stations per round and region, on the largest patches.
     orient_faces : bool
         Turn faces whose normals point into the material where the file does not
         say which side is outside (:func:`scanplan.visibility.orientation.orient_outward`).
@@ -85,6 +90,8 @@ class PlanOptions:
     occlusion: bool = True
     cut_rounds: int = 6
     clearance_mm: float = 1.0
+    gap_rounds: int = 3
+    gap_stations: int = 8
     orient_faces: bool = True
 
     def __post_init__(self) -> None:
@@ -102,8 +109,10 @@ class PlanOptions:
         for name in ("allow_large", "occlusion", "orient_faces"):
             if not isinstance(getattr(self, name), bool):
                 raise PlanningError(f"PlanOptions.{name}: expected True or False, got {getattr(self, name)!r}")
-        if isinstance(self.cut_rounds, bool) or not isinstance(self.cut_rounds, int) or self.cut_rounds < 0:
-            raise PlanningError(f"PlanOptions.cut_rounds: expected an integer >= 0, got {self.cut_rounds!r}")
+        for name in ("cut_rounds", "gap_rounds", "gap_stations"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise PlanningError(f"PlanOptions.{name}: expected an integer >= 0, got {value!r}")
         positive("max_extent_ratio")
         for name in ("profiles_per_viewpoint", "n_targets", "max_passes", "n_dirs", "max_rounds"):
             value = getattr(self, name)

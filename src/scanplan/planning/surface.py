@@ -19,7 +19,11 @@ The strategy is that of Prieto et al. (1999), sections 4.2 and 4.3:
    accuracy, is below the goal, the passes are split (one more parallel
    trajectory, the old ones as edges) or, where the failure is across the laser
    plane (beta), the station spacing is halved;
-6. what still fails is reported as uv regions with a reason.
+6. among obstacles (a scene), stations are cut free of occlusions and head
+   collisions, cells count only where the laser reaches them, hidden cells get no
+   pass, and extra stations are laid on the patches the passes leave
+   (:mod:`scanplan.planning.occlusion`, ``formulations/occlusion_cuts.md`` 7a);
+7. what still fails is reported as uv regions with a reason.
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ from scipy import ndimage
 
 from scanplan.formulations.viewpoint_data import Reach
 from scanplan.formulations.viewpoint_nlp import ViewpointNLP
+from scanplan.frames import viewpoint_frames
 from scanplan.geometry.nurbs import surface_derivatives, surface_normals
 from scanplan.planning.bitmap import FaceBitmap, face_bitmap, mask_outlines
 from scanplan.planning.options import PlanOptions
@@ -400,16 +405,75 @@ def plan_face(face, sensor: Sensor, options: PlanOptions, reach: Reach | None = 
     frames: list[RegionFrame] = []
     dropped = 0
     visible = None
+    hidden_all = np.zeros(n, dtype=bool)
     if scene is not None:
         from scanplan.planning import occlusion
 
         visible = partial(occlusion.cells_visible, scene, sensor, face.id)
+        # cells no sight line within the incidence limits reaches: no pass is laid for them
+        hidden_all = occlusion.hidden_cells(scene, sensor, bitmap.points, bitmap.normals)
+    stations: dict[bytes, tuple] = {}  # a station's solved viewpoint, by its targets (rounds revisit stations)
+
+    def station(cells, pts, frame, band_cells, tau_st, pass_key, si, travel_range):
+        """The viewpoint of one station, or None where it is dropped (solved once per set of targets)."""
+        uv_t, p_t = _line_targets(surface, domain, bitmap.uv[cells], pts, frame, band_cells, tau_st, strip, options.n_targets)
+        n_t = surface_normals(surface, uv_t[:, 0], uv_t[:, 1])
+        key = p_t.tobytes() + n_t.tobytes()
+        if key not in stations:
+            if scene is None:
+                sol = cache.nlp.solve(p_t, n_t, reach=reach)
+                stations[key] = (sol, sol.optimal, sol.objective, 0, 0.0)
+            else:
+                placed = occlusion.place_station(cache.nlp, sensor, scene, surface, uv_t, p_t, n_t, reach,
+                                                 cut_rounds=options.cut_rounds, clearance_mm=options.clearance_mm)
+                stations[key] = (placed.solution, placed.kept, placed.report.objective_first_mm2,
+                                 placed.report.rounds, placed.report.tilt_deg)
+        sol, kept, first, rounds, tilt = stations[key]
+        if not kept:
+            return None
+        return PlannedViewpoint(
+            pose=np.asarray(sol.pose, dtype=float),
+            face_id=face.id,
+            pass_key=pass_key,
+            station=si,
+            travel_range_mm=np.asarray(travel_range, dtype=float),
+            objective_mm2=float(sol.objective),
+            status=sol.status,
+            cut_rounds=int(rounds),
+            tilt_deg=float(tilt),
+            objective_free_mm2=float(first),
+        )
+
+    def estimate(vps, pts, nrm, w, tau):
+        """Accuracy of the region's cells from the viewpoints' scanning moves, and the moves' extents."""
+        members = [np.flatnonzero((tau >= vp.travel_range_mm[0]) & (tau <= vp.travel_range_mm[1])) for vp in vps]
+        poses = np.array([vp.pose for vp in vps]).reshape(-1, 7)
+        axes = viewpoint_frames(poses)[:, :, 0] if len(vps) else np.zeros((0, 3))
+        acc = scan_accuracy(sensor, poses, axes, pts, nrm, members=members, visible=visible)
+        # the cells stand for squares about one spacing wide: scan half a cell beyond the outer centres
+        half_cell = 0.5 * float(np.sqrt(np.median(w)))
+        ranges = acc.offsets + [-half_cell, half_cell]
+        if scene is not None and len(vps):
+            free = np.array([occlusion.free_scan_range(scene, sensor, poses[i], axes[i], ranges[i]) for i in range(len(vps))])
+            if not np.allclose(free, ranges):
+                acc = scan_accuracy(sensor, poses, axes, pts, nrm, members=members, visible=visible, scan_ranges=free)
+                ranges = np.clip(acc.offsets + [-half_cell, half_cell], free[:, :1], free[:, 1:])
+        return acc, [replace(vp, scan_offsets_mm=ranges[i]) for i, vp in enumerate(vps)]
+
+    def failing(var, hidden):
+        fail = ~np.isfinite(var)
+        if spec_var is not None:
+            fail |= var > spec_var * (1 + 1e-9)
+        return fail & ~hidden
 
     for region in range(labels.max() + 1):
         cells = np.flatnonzero(labels == region)
         pts, nrm, w = bitmap.points[cells], bitmap.normals[cells], bitmap.weights[cells]
+        hidden = hidden_all[cells]
         frame = choose_sweep(pts, nrm, w, strip, options.n_dirs)
         frames.append(frame)
+        if np.all(hidden):
+            continue
         s = pts @ frame.e
         tau = pts @ frame.t
         _, s_lo, s_hi = band_of(s, tau, strip, 1)
@@ -422,62 +486,21 @@ def plan_face(face, sensor: Sensor, options: PlanOptions, reach: Reach | None = 
         for _round in range(options.max_rounds):
             passes = make_passes(pts, w, frame, k, b, strip)
             vps: list[PlannedViewpoint] = []
-            travel_axes = []
             infeasible = 0
             for ps in passes:
-                band_cells = ps.cells
                 for si, tau_st in enumerate(ps.station_tau):
-                    uv_t, p_t = _line_targets(surface, domain, bitmap.uv[cells], pts, frame, band_cells, tau_st, strip, options.n_targets)
-                    n_t = surface_normals(surface, uv_t[:, 0], uv_t[:, 1])
-                    rounds, tilt = 0, 0.0
-                    if scene is None:
-                        sol = cache.nlp.solve(p_t, n_t, reach=reach)
-                        first = sol.objective
-                        kept = sol.optimal
-                    else:
-                        placed = occlusion.place_station(cache.nlp, sensor, scene, surface, uv_t, p_t, n_t, reach,
-                                                         cut_rounds=options.cut_rounds, clearance_mm=options.clearance_mm)
-                        sol, kept = placed.solution, placed.kept
-                        first = placed.report.objective_first_mm2
-                        rounds, tilt = placed.report.rounds, placed.report.tilt_deg
-                    if not kept:
+                    vp = station(cells, pts, frame, ps.cells, tau_st, (region, ps.band), si,
+                                 [ps.segment_edges[si], ps.segment_edges[si + 1]])
+                    if vp is None:
                         infeasible += 1
-                        continue
-                    vps.append(
-                        PlannedViewpoint(
-                            pose=np.asarray(sol.pose, dtype=float),
-                            face_id=face.id,
-                            pass_key=(region, ps.band),
-                            station=si,
-                            travel_range_mm=np.array([ps.segment_edges[si], ps.segment_edges[si + 1]]),
-                            objective_mm2=float(sol.objective),
-                            status=sol.status,
-                            cut_rounds=int(rounds),
-                            tilt_deg=float(tilt),
-                            objective_free_mm2=float(first),
-                        )
-                    )
-                    travel_axes.append(sol.frame[:, 0])
-            members = [np.flatnonzero((tau >= vp.travel_range_mm[0]) & (tau <= vp.travel_range_mm[1])) for vp in vps]
-            poses = np.array([vp.pose for vp in vps]).reshape(-1, 7)
-            axes = np.array(travel_axes).reshape(-1, 3)
-            acc = scan_accuracy(sensor, poses, axes, pts, nrm, members=members, visible=visible)
-            # the cells stand for squares about one spacing wide: scan half a cell beyond the outer centres
-            half_cell = 0.5 * float(np.sqrt(np.median(w)))
-            ranges = acc.offsets + [-half_cell, half_cell]
-            if scene is not None and len(vps):
-                free = np.array([occlusion.free_scan_range(scene, sensor, poses[i], axes[i], ranges[i]) for i in range(len(vps))])
-                if not np.allclose(free, ranges):
-                    acc = scan_accuracy(sensor, poses, axes, pts, nrm, members=members, visible=visible, scan_ranges=free)
-                    ranges = np.clip(acc.offsets + [-half_cell, half_cell], free[:, :1], free[:, 1:])
-            var, vp_idx, near_beta = acc.best_var, acc.best_vp, acc.nearest_beta
-            vps = [replace(vp, scan_offsets_mm=ranges[i]) for i, vp in enumerate(vps)]
-            fail = ~np.isfinite(var)
-            if spec_var is not None:
-                fail |= var > spec_var * (1 + 1e-9)
-            fail_share = float(w[fail].sum() / w.sum())
+                    else:
+                        vps.append(vp)
+            acc, vps = estimate(vps, pts, nrm, w, tau)
+            var, near_beta = acc.best_var, acc.nearest_beta
+            fail = failing(var, hidden)
+            fail_share = float(w[fail].sum() / w[~hidden].sum())
             if best_round is None or fail_share < best_round[0] - 1e-12:
-                best_round = (fail_share, vps, var, vp_idx, acc.open_var, infeasible)
+                best_round = (fail_share, vps, acc, infeasible)
                 stall = 0
             else:
                 stall += 1
@@ -494,15 +517,38 @@ def plan_face(face, sensor: Sensor, options: PlanOptions, reach: Reach | None = 
                 b = max(min(b, longest) / 2, b_min)
             else:
                 break
-        _, vps, var, vp_idx, var_open, n_dropped = best_round
+        fail_share, vps, acc, n_dropped = best_round
+        if scene is not None and fail_share > 1 - options.coverage_goal:
+            # among obstacles the passes leave gaps: a station on each patch of cells still failing
+            band = max((vp.pass_key[1] for vp in vps), default=-1)  # extra stations: one trajectory each, after the passes
+            for _gap in range(options.gap_rounds):
+                fail = failing(acc.best_var, hidden)
+                patches = _patches(bitmap, cells, fail, w)
+                added = []
+                for patch in patches[: options.gap_stations]:
+                    band += 1
+                    lo, hi = float(tau[patch].min()), float(tau[patch].max())
+                    vp = station(cells, pts, frame, patch, float(np.median(tau[patch])), (region, band), 0,
+                                 [lo - 0.5 * strip, hi + 0.5 * strip])
+                    if vp is None:
+                        n_dropped += 1
+                    else:
+                        added.append(vp)
+                if not added:
+                    break
+                trial, trial_vps = estimate(list(vps) + added, pts, nrm, w, tau)
+                trial_share = float(w[failing(trial.best_var, hidden)].sum() / w[~hidden].sum())
+                if trial_share >= fail_share - 1e-12:
+                    break
+                fail_share, vps, acc = trial_share, trial_vps, trial
         offset = len(all_vps)
         all_vps.extend(vps)
-        best_var[cells] = var
-        open_var[cells] = var_open
-        best_vp[cells] = np.where(vp_idx >= 0, vp_idx + offset, -1)
+        best_var[cells] = acc.best_var
+        open_var[cells] = acc.open_var
+        best_vp[cells] = np.where(acc.best_vp >= 0, acc.best_vp + offset, -1)
         dropped += n_dropped
 
-    reason = _classify(sensor, options, bitmap, best_var, reach, open_var=open_var, scene=scene)
+    reason = _classify(sensor, options, bitmap, best_var, reach, open_var=open_var, scene=scene, hidden=hidden_all)
     uncovered = _uncovered_regions(face.id, bitmap, reason)
     return FacePlan(
         face_id=face.id,
@@ -518,8 +564,23 @@ def plan_face(face, sensor: Sensor, options: PlanOptions, reach: Reach | None = 
     )
 
 
+def _patches(bitmap: FaceBitmap, cells: np.ndarray, fail: np.ndarray, w: np.ndarray) -> list[np.ndarray]:
+    """Connected patches (in the face's bitmap grid) of a region's failing cells, largest area first.
+
+    Returns region-local cell indices."""
+    if not np.any(fail):
+        return []
+    mask = np.zeros(bitmap.uv.shape[0], dtype=bool)
+    mask[cells[fail]] = True
+    labels, count = ndimage.label(bitmap.grid(mask, fill=False))
+    cell_label = labels[bitmap.cells[cells, 0], bitmap.cells[cells, 1]]
+    patches = [np.flatnonzero(fail & (cell_label == lab)) for lab in range(1, count + 1)]
+    patches = [p for p in patches if p.size]
+    return sorted(patches, key=lambda p: (-float(w[p].sum()), int(p[0])))
+
+
 def _classify(sensor: Sensor, options: PlanOptions, bitmap: FaceBitmap, best_var: np.ndarray, reach: Reach | None,
-              *, open_var: np.ndarray | None = None, scene=None) -> np.ndarray:
+              *, open_var: np.ndarray | None = None, scene=None, hidden: np.ndarray | None = None) -> np.ndarray:
     """Reason each failing cell cannot be digitized to specification.
 
     In this order: ``out_of_reach`` (no pose within the incidence limits and the
@@ -565,10 +626,13 @@ def _classify(sensor: Sensor, options: PlanOptions, bitmap: FaceBitmap, best_var
         if spec_var is not None and open_var is not None:
             would &= open_var[fail] <= spec_var * (1 + 1e-9)
         unseen = would  # every cell here fails: blocked where it would otherwise pass
-        todo = np.flatnonzero((out == "") & ~unseen)
-        hidden = np.zeros(p.shape[0], dtype=bool)
-        hidden[todo] = hidden_cells(scene, sensor, p[todo], nrm[todo])
-        out = np.where((out == "") & (unseen | hidden), "occluded", out)
+        if hidden is None:
+            todo = np.flatnonzero((out == "") & ~unseen)
+            none_free = np.zeros(p.shape[0], dtype=bool)
+            none_free[todo] = hidden_cells(scene, sensor, p[todo], nrm[todo])
+        else:
+            none_free = hidden[fail]
+        out = np.where((out == "") & (unseen | none_free), "occluded", out)
     measured = np.isfinite(best_var[fail])
     if spec_var is not None:
         out = np.where((out == "") & (floor > spec_var), "accuracy_unreachable", out)
