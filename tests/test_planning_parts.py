@@ -150,7 +150,12 @@ def test_cli_plan_writes_a_plan_and_a_summary(tmp_path):
     )
     assert res.returncode == 0, res.stderr
     assert "viewpoints" in res.stdout and "predicted mean sigma" in res.stdout
-    assert read_plan(out).summary["viewpoints"] > 0
+    ordered = read_plan(out)
+    assert ordered.summary["viewpoints"] > 0
+    # the CLI orders the trajectories and frees the moves between scans in the part's scene
+    assert ordered.sequence is not None and ordered.sequence["moves"]
+    assert all(m["free"] for m in ordered.sequence["moves"])
+    assert ordered.sequence["scan_time_s"] <= ordered.sequence["file_order_scan_time_s"] + 1e-9
 
 
 def test_cli_plan_bad_input_is_one_line_and_exit_2(tmp_path):

@@ -125,6 +125,7 @@ def plan(
     reach: str = typer.Option("sphere", "--reach", help="reach constraint: sphere (around the part) or none"),
     scene: Optional[Path] = typer.Option(None, "--scene", help="scene TOML: table, fixture, clamps around the part (part frame)"),
     occlusion: bool = typer.Option(True, "--occlusion/--no-occlusion", help="plan around what hides the surface or stops the head"),
+    order: bool = typer.Option(True, "--order/--no-order", help="order the trajectories to reduce travel (the ordering QP)"),
     allow_large: bool = typer.Option(False, "--allow-large", help="plan parts far larger than the sensor's range"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
 ) -> None:
@@ -160,10 +161,24 @@ def plan(
 
         result = plan_part(p, sens, options, faces=face_ids, pose=matrix, scene_objects=objects, scene_name=scene_name,
                            progress=progress)
+    note = None
+    if order and result.viewpoints:
+        from scanplan.ordering import order_plan
+        from scanplan.planning.part import part_scene
+
+        built = None
+        if occlusion and matrix is None:
+            _, built, _ = part_scene(p, options, objects, scene_name)  # the scene the plan was made in
+        elif occlusion:
+            note = ("the moves between scans are not checked for collisions in the machine frame: "
+                    "run `scanplan order PLAN.json --scene SCENE.toml` with the scene in that frame")
+        result = order_plan(result, sens, scene=built)
     result.write_json(output)
     if csv is not None:
         result.write_csv(csv)
     _print_summary(result, output, accuracy)
+    if note:
+        typer.echo(f"note: {note}")
 
 
 def _print_summary(result, output: Path, accuracy: float | None) -> None:
@@ -187,6 +202,14 @@ def _print_summary(result, output: Path, accuracy: float | None) -> None:
         table.add_row(f"uncovered: {reason.replace('_', ' ')} (mm^2)", f"{area:.1f}")
     console = Console()
     console.print(table)
+    q = result.sequence
+    if q:
+        table_moves = f"{q['travel_mm'] / 1000:.2f} m travel, scan time {q['scan_time_s']:.0f} s"
+        console.print(f"order: {table_moves} (file order {q['file_order_scan_time_s']:.0f} s)"
+                      + ("" if q["bound_s"] is None else f", within {100 * q['gap']:.1f} % of the QP's bound"))
+        if q.get("moves"):
+            blocked = sum(not m["free"] for m in q["moves"])
+            console.print(f"moves between scans: {len(q['moves']) - blocked} of {len(q['moves'])} collision-free")
     for w in result.warnings:
         console.print(f"warning: {w}")
 
