@@ -33,7 +33,6 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
-from IPython.display import Image, display
 
 import scanplan
 import scanplan.plotting
@@ -56,7 +55,13 @@ print("bounding box (mm):", np.round(part.bbox_mm, 1))
 # sensor's floor (3.26 um, notebook 01). Each face is planned on its own
 # (section 4 of the paper): sweep direction from the face's bitmap, viewpoints
 # placed by the viewpoint program, passes split until the specification is met
-# or cannot be.
+# or cannot be. By default the plan is made among obstacles
+# (`PlanOptions.occlusion`): the part hides its own surfaces and stops the
+# sensor head, each station is cut free of blocked sight lines, and a surface
+# cell counts as measured only where the laser reaches it. This file is a set
+# of trimmed surfaces (types 144/128), which does not say which side of a face
+# is outside, so faces whose normals point into the material are turned
+# outward first; the plan lists them in `plan.options["faces_turned"]`.
 
 # %%
 options = scanplan.PlanOptions(accuracy_sigma_mm=0.0036)
@@ -73,6 +78,12 @@ print(f"predicted mean sigma   {1000 * s['mean_sigma_mm']:.3f} um")
 print(f"predicted worst sigma  {1000 * s['max_sigma_mm']:.3f} um")
 for reason, area in sorted(s["uncovered_mm2"].items()):
     print(f"uncovered, {reason:<20} {area:.0f} mm^2")
+
+# %%
+print("planned among obstacles:", plan.options["occlusion"])
+print("faces turned outward:   ", plan.options["faces_turned"] or "none")
+occluded = s["uncovered_mm2"].get("occluded", 0.0)
+print(f"occluded area:           {occluded:.0f} mm^2, {100 * occluded / s['area_mm2']:.1f} % of the part")
 
 # %% [markdown]
 # ## Face by face
@@ -93,8 +104,9 @@ for fs in plan.faces:
 #
 # `plan.uncovered` lists regions of faces with a reason: `accuracy_unreachable`
 # (measured, but no admissible pose meets the specified sigma),
-# `not_covered` (no viewpoint of the plan measures it), and, where they apply,
-# `too_steep`, `out_of_reach` and `occluded`. Each region carries its outline
+# `not_covered` (no viewpoint of the plan measures it), `occluded` (no pose
+# within the incidence limits sees it past the part and the scene), and, where
+# they apply, `too_steep` and `out_of_reach`. Each region carries its outline
 # in the face's parameter plane (`loops_uv`).
 
 # %%
@@ -106,8 +118,10 @@ for (face_id, reason), area in sorted(by_face.items()):
 
 # %% [markdown]
 # The faces that fall short are the concave walls of the semicircular cut-out
-# and of the round hole (their extents in the table above); on the other
-# faces at most a fraction of a percent is left.
+# (faces 45 and 55) and of the round hole (faces 95 to 125; their extents are
+# in the table above). Only the walls of the hole have `occluded` area, and no
+# part of them meets the specification; on the other faces less than 1 % is
+# left.
 # The face with the largest share left below specification, drawn in its
 # parameter plane: the trimmed domain in grey, the uncovered regions coloured
 # by reason.
@@ -162,13 +176,13 @@ print("faces of the viewpoints whose mean is above the specification:", above)
 #
 # `scanplan.plotting.plot_plan` draws the part's tessellation with every
 # viewpoint and a short piece of its beam, one colour per trajectory (compare
-# the paper's Figures 8 and 12 (c)).
+# the paper's Figures 8 and 12 (c)). Called without a file name it returns the
+# matplotlib Figure.
 
 # %%
 mesh = part.tessellate(1e-3 * part.diagonal_mm)
-figure = Path(tempfile.mkdtemp()) / "freeform_hood_plan.png"
-scanplan.plotting.plot_plan(mesh, plan, figure, azim=-120.0)
-display(Image(filename=str(figure)))
+fig = scanplan.plotting.plot_plan(mesh, plan, azim=-120.0)
+plt.show()
 
 # %% [markdown]
 # ## The plan file

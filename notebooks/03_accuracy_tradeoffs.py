@@ -95,11 +95,15 @@ plt.show()
 # %% [markdown]
 # Reading the two panels together: a loose specification is met with the
 # trajectories that coverage alone needs; tightening it adds parallel
-# trajectories and lowers the predicted mean and worst sigma. Close to the
-# floor the plan stops changing: no further split lowers the sigma, the extra
-# area is reported as `accuracy_unreachable`, and the share meeting the
-# specification falls steeply instead of the effort rising. The specification
-# worth asking of this face lies just above that knee.
+# trajectories and lowers the predicted mean and worst sigma. A region counts
+# as done once `PlanOptions.coverage_goal` (99 %) of its area meets the
+# specification, so a loose specification may leave a sliver reported as
+# `accuracy_unreachable` that a tighter one covers. Close to the floor the
+# splits stop paying: the area left is reported as `accuracy_unreachable`, the
+# share meeting the specification falls steeply, and the effort no longer
+# rises with it (in the table, the tightest one even ends with fewer
+# trajectories). The specification worth asking of this face lies just above
+# that knee.
 #
 # ## Viewpoint spacing
 #
