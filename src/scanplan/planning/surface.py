@@ -406,6 +406,7 @@ def plan_face(face, sensor: Sensor, options: PlanOptions, reach: Reach | None = 
     dropped = 0
     visible = None
     hidden_all = np.zeros(n, dtype=bool)
+    goal_met = np.zeros(n, dtype=bool)  # cells of regions that reached the coverage goal
     if scene is not None:
         from scanplan.planning import occlusion
 
@@ -541,6 +542,7 @@ def plan_face(face, sensor: Sensor, options: PlanOptions, reach: Reach | None = 
                 if trial_share >= fail_share - 1e-12:
                     break
                 fail_share, vps, acc = trial_share, trial_vps, trial
+        goal_met[cells] = fail_share <= 1 - options.coverage_goal
         offset = len(all_vps)
         all_vps.extend(vps)
         best_var[cells] = acc.best_var
@@ -548,7 +550,8 @@ def plan_face(face, sensor: Sensor, options: PlanOptions, reach: Reach | None = 
         best_vp[cells] = np.where(acc.best_vp >= 0, acc.best_vp + offset, -1)
         dropped += n_dropped
 
-    reason = _classify(sensor, options, bitmap, best_var, reach, open_var=open_var, scene=scene, hidden=hidden_all)
+    reason = _classify(sensor, options, bitmap, best_var, reach, open_var=open_var, scene=scene, hidden=hidden_all,
+                       goal_met=goal_met)
     uncovered = _uncovered_regions(face.id, bitmap, reason)
     return FacePlan(
         face_id=face.id,
@@ -580,14 +583,17 @@ def _patches(bitmap: FaceBitmap, cells: np.ndarray, fail: np.ndarray, w: np.ndar
 
 
 def _classify(sensor: Sensor, options: PlanOptions, bitmap: FaceBitmap, best_var: np.ndarray, reach: Reach | None,
-              *, open_var: np.ndarray | None = None, scene=None, hidden: np.ndarray | None = None) -> np.ndarray:
+              *, open_var: np.ndarray | None = None, scene=None, hidden: np.ndarray | None = None,
+              goal_met: np.ndarray | None = None) -> np.ndarray:
     """Reason each failing cell cannot be digitized to specification.
 
     In this order: ``out_of_reach`` (no pose within the incidence limits and the
     depth of field lies outside the reach sphere); ``occluded`` (with a scene: a
     viewpoint of the plan would measure it to specification but for the scene, or
     no sight line within the incidence limits reaches it); ``accuracy_unreachable``
-    (measured, or the sensor's floor, above the specification); ``not_covered``.
+    (measured, or the sensor's floor, above the specification, in a region that
+    did not reach its coverage goal); ``not_covered`` (digitizable, left out once
+    its region met the goal, ``goal_met``).
     """
     n = best_var.size
     reason = np.full(n, "", dtype=object)
@@ -634,6 +640,9 @@ def _classify(sensor: Sensor, options: PlanOptions, bitmap: FaceBitmap, best_var
             none_free = hidden[fail]
         out = np.where((out == "") & (unseen | none_free), "occluded", out)
     measured = np.isfinite(best_var[fail])
+    floor_fails = spec_var is not None and floor > spec_var
+    if goal_met is not None and not floor_fails:
+        out = np.where((out == "") & goal_met[fail], "not_covered", out)
     if spec_var is not None:
         out = np.where((out == "") & (floor > spec_var), "accuracy_unreachable", out)
         out = np.where((out == "") & measured, "accuracy_unreachable", out)
