@@ -136,3 +136,25 @@ def test_same_input_same_plan():
     assert len(a.viewpoints) == len(b.viewpoints)
     for va, vb in zip(a.viewpoints, b.viewpoints):
         assert np.array_equal(va.pose, vb.pose)
+
+
+def test_cells_called_unreachable_are_not_met_by_a_tighter_plan():
+    """A cell reported accuracy_unreachable at 3.7 um must not be measured within
+    3.7 um by the plan for a tighter 3.5 um: that plan shows a pose exists. (Cells
+    a region leaves once it has met its 99 % goal are reported not_covered.)"""
+    import warnings
+    from pathlib import Path
+
+    from scanplan.cad.part import load_part
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        part = load_part(Path(__file__).resolve().parents[1] / "data" / "parts" / "sunglasses_lens.igs")
+    face = part.face(9)
+    tight = plan_face(face, SENSOR, PlanOptions(reach="none", accuracy_sigma_mm=0.0035, occlusion=False))
+    loose = plan_face(face, SENSOR, PlanOptions(reach="none", accuracy_sigma_mm=0.0037, occlusion=False))
+    assert np.array_equal(tight.bitmap.uv, loose.bitmap.uv)
+    unreachable = loose.reason == "accuracy_unreachable"
+    met_by_tight = tight.best_variance_mm2 <= 0.0037**2
+    assert not np.any(unreachable & met_by_tight)
+    assert loose.digitizable_share_meeting(0.0037) >= 0.99
