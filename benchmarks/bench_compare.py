@@ -75,14 +75,17 @@ def _um(x) -> str:
 
 def table(rows: list[dict]) -> str:
     head = ("| part | faces | viewpoints (with / without) | mean um (with / without) | ratio | RMS um (with / without) | "
-            "p95 um (with / without) | coverage (with / without) | scan time s (with / without) | points kept (with / without) "
-            "| wall s | goals |")
-    lines = [head, "|" + "---|" * 12]
+            "p95 um (with / without) | coverage (with / without) | both cover: share, mean um (with / without), ratio "
+            "| scan time s (with / without) | points kept (with / without) | wall s | goals |")
+    lines = [head, "|" + "---|" * 13]
     for r in rows:
         if "refused" in r:
-            lines.append(f"| {r['part']} | {r.get('faces', '-')} | - | - | - | - | - | - | - | - | - | not run: {r['refused']} |")
+            lines.append(f"| {r['part']} | {r.get('faces', '-')} | - | - | - | - | - | - | - | - | - | - | not run: {r['refused']} |")
             continue
         a, b, q = r["strategy"], r["baseline"], r["ratio"]
+        c = r.get("common_area") or {}
+        shared = ("-" if c.get("ratio") is None else
+                  f"{100 * c['area_share']:.1f} %, {_um(c['strategy_mean_mm'])} / {_um(c['baseline_mean_mm'])}, {c['ratio']:.3f}")
         ok = q is not None and q < 1 and a["coverage"] >= b["coverage"]
         goal = "met" if ok else "not met"
         if r["part"] in FREEFORM:
@@ -90,7 +93,7 @@ def table(rows: list[dict]) -> str:
         lines.append(
             f"| {r['part']} | {r['faces']} | {a['viewpoints']} / {b['viewpoints']} | {_um(a['mean_mm'])} / {_um(b['mean_mm'])} | "
             f"{'-' if q is None else f'{q:.3f}'} | {_um(a['rms_mm'])} / {_um(b['rms_mm'])} | {_um(a['p95_mm'])} / {_um(b['p95_mm'])} | "
-            f"{100 * a['coverage']:.2f} % / {100 * b['coverage']:.2f} % | {a['scan_time_s']:.0f} / {b['scan_time_s']:.0f} | "
+            f"{100 * a['coverage']:.2f} % / {100 * b['coverage']:.2f} % | {shared} | {a['scan_time_s']:.0f} / {b['scan_time_s']:.0f} | "
             f"{a['points_kept']} / {b['points_kept']} | {r['seconds']:.0f} | {goal} |"
         )
     return "\n".join(lines)
@@ -118,6 +121,8 @@ def main() -> None:
         "With: each trajectory's points on the face it was planned for (selection by beam, the paper's Figure 13); "
         "without: every point of the axis-aligned raster passes. Distances to the exact trimmed NURBS faces on a "
         "random 200 000 of the kept points; coverage: share of the part's area with a kept point within 0.5 mm. "
+        "Both cover: the model samples that both plans cover, and the mean distance of each plan's evaluated points "
+        "nearest to them (the same surface measured both ways; the goals are judged on the overall ratio). "
         "Scan time: scanning moves at scan_speed_mm_s plus straight moves between them at travel_speed_mm_s, "
         "both plans ordered first (scanplan.ordering.order_plan: the ordering QP, rounding, 2-opt and Or-opt with "
         "direction flips, free start). "

@@ -48,3 +48,26 @@ def test_carry_out_in_file_order(part):
     assert ordered.scan_time_s <= kept_order.scan_time_s
     # the same scans, so about the same points, and the same faces covered
     assert ordered.evaluation.overall.coverage == pytest.approx(kept_order.evaluation.overall.coverage, abs=0.02)
+
+
+def test_common_area_restricts_both_plans_to_what_both_cover(part):
+    import numpy as np
+
+    result = compare(part, SENSOR, seed=0)
+    common = result.to_json()["common_area"]
+    w = result.weights
+    # the shared area is the area of the samples both cover, at most either plan's coverage
+    both = result.strategy.covered & result.baseline.covered
+    assert common["area_share"] == pytest.approx(w[both].sum() / w.sum())
+    for outcome in (result.strategy, result.baseline):
+        assert common["area_share"] <= w[outcome.covered].sum() / w.sum() + 1e-12
+    # the means there are those of the evaluated points nearest to the shared samples
+    for name, outcome in (("strategy", result.strategy), ("baseline", result.baseline)):
+        cloud = outcome.simulation.cloud.subset(outcome.kept).points_mm[outcome.evaluation.evaluated]
+        assert cloud.shape[0] == outcome.sample.size
+        d = outcome.evaluation.projection.distance_mm
+        assert common[f"{name}_mean_mm"] == pytest.approx(float(d[both[outcome.sample]].mean()))
+    # the plan against itself: the same points, ratio one
+    same = compare(part, SENSOR, seed=0, strategy=result.strategy.plan, baseline=result.strategy.plan)
+    assert same.to_json()["common_area"]["ratio"] == pytest.approx(1.0)
+    assert np.array_equal(same.strategy.covered, same.baseline.covered)

@@ -184,6 +184,11 @@ def compare(
     Console().print(table)
     ratio = result.ratio
     typer.echo("ratio of mean distances (with / without): " + ("-" if ratio is None else f"{ratio:.3f}"))
+    common = result.to_json().get("common_area")
+    if common and common["ratio"] is not None:
+        typer.echo(f"on the {100 * common['area_share']:.1f} % of the area both plans cover: mean "
+                   f"{_mm(common['baseline_mean_mm'])} without, {_mm(common['strategy_mean_mm'])} with, "
+                   f"ratio {common['ratio']:.3f}")
 
 
 def _home(text: Optional[str]):

@@ -16,9 +16,10 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from scanplan.errors import ScanplanError
-from scanplan.evaluation import Evaluation, EvaluationOptions, ModelIndex, evaluate, model_index, select_points
+from scanplan.evaluation import Evaluation, EvaluationOptions, ModelIndex, coverage, evaluate, model_index, select_points
 
 __all__ = ["PlanOutcome", "Comparison", "carry_out", "compare"]
 
@@ -40,6 +41,11 @@ class PlanOutcome:
         Of the plan in its execution order.
     file_order_scan_time_s : float, s
         Of the same viewpoints in the order the plan was given.
+    covered : (N,) bool
+        Model samples (of the comparison's :class:`ModelIndex`) with a kept point
+        of their face within the coverage radius.
+    sample : (e,) int
+        The model sample nearest to each evaluated point.
     """
 
     plan: Any
@@ -48,6 +54,13 @@ class PlanOutcome:
     evaluation: Evaluation
     scan_time_s: float
     file_order_scan_time_s: float
+    covered: np.ndarray
+    sample: np.ndarray
+
+    def mean_on(self, samples: np.ndarray) -> float | None:
+        """Mean distance of the evaluated points nearest to the flagged model samples, mm."""
+        d = self.evaluation.projection.distance_mm[samples[self.sample]]
+        return float(d.mean()) if d.size else None
 
     def summary(self) -> dict:
         o = self.evaluation.overall
@@ -69,6 +82,7 @@ class Comparison:
 
     strategy: PlanOutcome
     baseline: PlanOutcome
+    weights: np.ndarray | None = None
 
     @property
     def ratio(self) -> float | None:
@@ -76,8 +90,24 @@ class Comparison:
         a, b = self.strategy.evaluation.overall.mean_mm, self.baseline.evaluation.overall.mean_mm
         return a / b if a is not None and b else None
 
+    def common(self, weights: np.ndarray) -> dict:
+        """The two plans on the area both cover: its share and the mean distances there.
+
+        Parameters
+        ----------
+        weights : (N,) float, mm^2
+            Area of each model sample.
+        """
+        both = self.strategy.covered & self.baseline.covered
+        a, b = self.strategy.mean_on(both), self.baseline.mean_on(both)
+        return {"area_share": float(weights[both].sum() / weights.sum()), "strategy_mean_mm": a, "baseline_mean_mm": b,
+                "ratio": a / b if a is not None and b else None}
+
     def to_json(self) -> dict:
-        return {"strategy": self.strategy.summary(), "baseline": self.baseline.summary(), "ratio": self.ratio}
+        out = {"strategy": self.strategy.summary(), "baseline": self.baseline.summary(), "ratio": self.ratio}
+        if self.weights is not None:
+            out["common_area"] = self.common(self.weights)
+        return out
 
 
 def carry_out(plan, part, sensor, *, part_mesh, index: ModelIndex, seed: int = 0, order: bool = True,
@@ -112,9 +142,13 @@ def carry_out(plan, part, sensor, *, part_mesh, index: ModelIndex, seed: int = 0
         plan = order_plan(plan, sensor)
     sim = simulate_plan(plan, part, sensor, seed, options=simulation_options, part_mesh=part_mesh)
     kept = select_points(sim.cloud, plan, part_mesh)
-    ev = evaluate(sim.cloud.subset(kept), part, index=index, options=evaluation_options)
+    cloud = sim.cloud.subset(kept)
+    ev = evaluate(cloud, part, index=index, options=evaluation_options)
     seconds = float(plan.sequence["scan_time_s"]) if plan.sequence is not None else scan_time_s(plan, sensor)
-    return PlanOutcome(plan, sim, kept, ev, seconds, before)
+    radius = (evaluation_options or EvaluationOptions()).coverage_radius_mm
+    covered = coverage(index, cloud.points_mm, radius)
+    _, sample = cKDTree(index.points_mm).query(cloud.points_mm[ev.evaluated], k=1)
+    return PlanOutcome(plan, sim, kept, ev, seconds, before, covered, np.asarray(sample, dtype=int).reshape(-1))
 
 
 def compare(
@@ -180,4 +214,4 @@ def compare(
         note(f"ordering, simulating and evaluating the {name}")
         outcomes.append(carry_out(plan, part, sensor, part_mesh=mesh, index=index, seed=seed, order=order,
                                   simulation_options=simulation_options, evaluation_options=eopts))
-    return Comparison(*outcomes)
+    return Comparison(*outcomes, weights=np.asarray(index.weight_mm2, dtype=float))
