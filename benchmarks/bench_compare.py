@@ -19,13 +19,10 @@ and writes the ``bench_compare`` section of ``benchmarks/RESULTS.md``.
 
 from __future__ import annotations
 
-import argparse
-import json
-import subprocess
-import sys
 import time
 from pathlib import Path
 
+from _children import per_part
 from _results import write_section
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -54,19 +51,6 @@ def one(name: str) -> dict:
         return {"part": name, "faces": len(part.faces), "refused": str(exc)}
     out = {"part": name, "faces": len(part.faces), "seconds": time.perf_counter() - tic, **result.to_json()}
     return out
-
-
-def run_child(name: str, timeout: float) -> dict:
-    cmd = [sys.executable, __file__, "--child", name]
-    try:
-        done = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=ROOT)
-    except subprocess.TimeoutExpired:
-        return {"part": name, "refused": f"did not finish in {timeout:.0f} s"}
-    lines = [line for line in done.stdout.splitlines() if line.startswith("{")]
-    if done.returncode != 0 or not lines:
-        tail = (done.stderr.strip().splitlines() or ["no output"])[-1]
-        return {"part": name, "refused": f"failed: {tail[:160]}"}
-    return json.loads(lines[-1])
 
 
 def _um(x) -> str:
@@ -100,19 +84,9 @@ def table(rows: list[dict]) -> str:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--parts", nargs="*", default=PARTS)
-    parser.add_argument("--timeout", type=float, default=3600.0, help="seconds per part")
-    parser.add_argument("--child", help=argparse.SUPPRESS)
-    args = parser.parse_args()
-    if args.child:
-        print(json.dumps(one(args.child)), flush=True)
+    rows = per_part(__file__, __doc__.splitlines()[0], PARTS, 3600.0, one)
+    if rows is None:
         return
-    rows = []
-    for name in args.parts:
-        row = run_child(name, args.timeout)
-        rows.append(row)
-        print(json.dumps(row), flush=True)
     md = table(rows)
     notes = (
         "Both plans simulated with the sensor model's noise only (Gaussian along the beam, variance "

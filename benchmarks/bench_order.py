@@ -15,13 +15,10 @@ writes the ``bench_order`` section of ``benchmarks/RESULTS.md``.
 
 from __future__ import annotations
 
-import argparse
-import json
-import subprocess
-import sys
 import time
 from pathlib import Path
 
+from _children import per_part
 from _results import write_section
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -61,19 +58,6 @@ def one(name: str) -> dict:
     return out
 
 
-def run_child(name: str, timeout: float) -> dict:
-    cmd = [sys.executable, __file__, "--child", name]
-    try:
-        done = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=ROOT)
-    except subprocess.TimeoutExpired:
-        return {"part": name, "refused": f"did not finish in {timeout:.0f} s"}
-    lines = [line for line in done.stdout.splitlines() if line.startswith("{")]
-    if done.returncode != 0 or not lines:
-        tail = (done.stderr.strip().splitlines() or ["no output"])[-1]
-        return {"part": name, "refused": f"failed: {tail[:160]}"}
-    return json.loads(lines[-1])
-
-
 def table(rows: list[dict]) -> str:
     head = ("| part | plan | trajectories (reversed) | travel m, file order / ordered | scan time s, file order / ordered | "
             "tour s (moves between scans) | bound s | gap | QP status | ordering s |")
@@ -97,19 +81,9 @@ def table(rows: list[dict]) -> str:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--parts", nargs="*", default=PARTS)
-    parser.add_argument("--timeout", type=float, default=1800.0, help="seconds per part")
-    parser.add_argument("--child", help=argparse.SUPPRESS)
-    args = parser.parse_args()
-    if args.child:
-        print(json.dumps(one(args.child)), flush=True)
+    rows = per_part(__file__, __doc__.splitlines()[0], PARTS, 1800.0, one)
+    if rows is None:
         return
-    rows = []
-    for name in args.parts:
-        row = run_child(name, args.timeout)
-        rows.append(row)
-        print(json.dumps(row), flush=True)
     md = table(rows)
     notes = (
         "Travel: straight moves of the projection centre from the end of each scanning move to the start of the "
