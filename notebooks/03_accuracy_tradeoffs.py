@@ -97,8 +97,8 @@ plt.show()
 # trajectories that coverage alone needs; tightening it adds parallel
 # trajectories and lowers the predicted mean and worst sigma. A region counts
 # as done once `PlanOptions.coverage_goal` (99 %) of its area meets the
-# specification, so a loose specification may leave a sliver reported as
-# `accuracy_unreachable` that a tighter one covers. Close to the floor the
+# specification, so a loose specification may leave a sliver, reported as
+# `not_covered` (digitizable, left once the goal was met). Close to the floor the
 # splits stop paying: the area left is reported as `accuracy_unreachable`, the
 # share meeting the specification falls steeply, and the effort no longer
 # rises with it (in the table, the tightest one even ends with fewer
