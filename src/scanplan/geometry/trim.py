@@ -48,7 +48,7 @@ def points_in_loops(uv: np.ndarray, loops: tuple[np.ndarray, ...]) -> np.ndarray
         for start in range(0, a.shape[0], 4096):
             ea, eb = a[start : start + 4096], b[start : start + 4096]
             cond = (ea[None, :, 1] > v) != (eb[None, :, 1] > v)
-            with np.errstate(divide="ignore", invalid="ignore"):
+            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # only where ``cond`` is False
                 t = (v - ea[None, :, 1]) / (eb[None, :, 1] - ea[None, :, 1])
                 x_cross = ea[None, :, 0] + t * (eb[None, :, 0] - ea[None, :, 0])
             crossings = np.count_nonzero(cond & (u < x_cross), axis=1)
