@@ -6,7 +6,7 @@ import numpy as np
 import trimesh
 
 from scanplan.cad.part import Face
-from scanplan.geometry.nurbs import NurbsSurface
+from scanplan.geometry.nurbs import NurbsSurface, surface_points
 from scanplan.geometry.trim import TrimmedDomain
 
 
@@ -52,3 +52,23 @@ def z_plane_face(face_id=1, size=(200.0, 100.0), z=0.0, origin=(-100.0, -50.0)):
     ctrl = np.array([[[x0, y0, z], [x0, y0 + size[1], z]], [[x0 + size[0], y0, z], [x0 + size[0], y0 + size[1], z]]])
     surf = NurbsSurface(1, 1, [0, 0, 1, 1], [0, 0, 1, 1], ctrl, np.ones((2, 2)))
     return FakeFace(face_id, surf, TrimmedDomain.rectangle(0, 1, 0, 1))
+
+
+def grid_mesh(faces, n=(8, 4)):
+    """A coarse uv-grid tessellation with the PartMesh interface."""
+    verts, tris, fids, tuv = [], [], [], []
+    offset = 0
+    for face in faces:
+        u, v = np.meshgrid(np.linspace(0, 1, n[0] + 1), np.linspace(0, 1, n[1] + 1), indexing="ij")
+        uv = np.column_stack([u.ravel(), v.ravel()])
+        xyz = surface_points(face.surface, uv[:, 0], uv[:, 1])
+        idx = np.arange(uv.shape[0]).reshape(u.shape)
+        a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+        t = np.concatenate([np.column_stack([a, b, c]), np.column_stack([a, c, d])])
+        verts.append(xyz)
+        tris.append(t + offset)
+        fids.append(np.full(t.shape[0], face.id))
+        tuv.append(uv[t])
+        offset += xyz.shape[0]
+    mesh = trimesh.Trimesh(np.vstack(verts), np.vstack(tris), process=False)
+    return FakeMesh(mesh, np.concatenate(fids), np.concatenate(tuv))

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import trimesh
 
 import problems as pr
 from scanplan.accuracy import best_accuracy, laser_rays, measure_line, refine_ray_hits
@@ -20,7 +19,7 @@ from scanplan.geometry.nurbs import NurbsSurface, surface_points
 from scanplan.geometry.trim import TrimmedDomain
 from scanplan.sensor import load_sensor
 
-from analytic_faces import FakeFace, FakeMesh, z_plane_face
+from analytic_faces import FakeFace, grid_mesh, z_plane_face
 
 
 def cylinder_face(face_id=2, radius=80.0, length=100.0):
@@ -32,25 +31,6 @@ def cylinder_face(face_id=2, radius=80.0, length=100.0):
     weights = np.array([[1.0, 1.0], [w1, w1], [1.0, 1.0]])
     surf = NurbsSurface(2, 1, [0, 0, 0, 1, 1, 1], [0, 0, 1, 1], ctrl, weights)
     return FakeFace(face_id, surf, TrimmedDomain(np.array([[0, 0], [1, 0], [1, 1], [0, 1.0]])))
-
-
-def tessellate(faces, n=(8, 4)):
-    verts, tris, fids, tuv = [], [], [], []
-    offset = 0
-    for face in faces:
-        u, v = np.meshgrid(np.linspace(0, 1, n[0] + 1), np.linspace(0, 1, n[1] + 1), indexing="ij")
-        uv = np.column_stack([u.ravel(), v.ravel()])
-        xyz = surface_points(face.surface, uv[:, 0], uv[:, 1])
-        idx = np.arange(uv.shape[0]).reshape(u.shape)
-        a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
-        t = np.concatenate([np.column_stack([a, b, c]), np.column_stack([a, c, d])])
-        verts.append(xyz)
-        tris.append(t + offset)
-        fids.append(np.full(t.shape[0], face.id))
-        tuv.append(uv[t])
-        offset += xyz.shape[0]
-    mesh = trimesh.Trimesh(np.vstack(verts), np.vstack(tris), process=False)
-    return FakeMesh(mesh, np.concatenate(fids), np.concatenate(tuv))
 
 
 def down_pose(x=0.0, y=0.0, h=200.0, psi=0.0):
@@ -75,7 +55,7 @@ def test_laser_rays_span_the_fan(nrcc):
 
 def test_plane_line_matches_the_analytic_geometry(nrcc):
     face = z_plane_face()
-    pm = tessellate([face])
+    pm = grid_mesh([face])
     h = 190.0
     line = measure_line(nrcc, down_pose(5.0, 3.0, h), pm, [face])
     assert line.points_mm.shape[0] == 512 and np.all(line.exact)
@@ -92,7 +72,7 @@ def test_plane_line_matches_the_analytic_geometry(nrcc):
 def test_cylinder_hits_are_on_the_exact_surface(nrcc):
     radius = 80.0
     face = cylinder_face(radius=radius)
-    pm = tessellate([face], n=(4, 2))  # coarse: chords far from the arc
+    pm = grid_mesh([face], n=(4, 2))  # coarse: chords far from the arc
     pose = down_pose(0.0, 10.0, radius + 185.0, psi=90.0)  # laser line across the axis (sweep along x)
     line = measure_line(nrcc, pose, pm, [face])
     assert np.all(line.exact) and line.points_mm.shape[0] == 512
@@ -132,7 +112,7 @@ def test_refinement_converges_from_poor_seeds():
 def test_other_faces_occlude_and_are_reported(nrcc):
     base = z_plane_face(1)
     lid = z_plane_face(7, size=(20.0, 100.0), z=60.0, origin=(-10.0, -50.0))  # a strip above x in [-10, 10]
-    pm = tessellate([base, lid])
+    pm = grid_mesh([base, lid])
     line = measure_line(nrcc, down_pose(0.0, 0.0, 200.0, psi=90.0), pm, [base, lid])
     on_lid = line.face_ids == 7
     assert np.any(on_lid) and np.any(~on_lid)
@@ -164,7 +144,7 @@ def test_best_accuracy_over_viewpoints(nrcc):
 def test_best_accuracy_respects_occlusion(nrcc):
     base = z_plane_face(1)
     lid = z_plane_face(7, size=(100.0, 20.0), z=60.0, origin=(-50.0, -10.0))  # over y in [-10, 10]
-    pm = tessellate([base, lid])
+    pm = grid_mesh([base, lid])
     y = np.linspace(-25, 25, 51)
     pts = np.column_stack([np.zeros_like(y), y, np.zeros_like(y)])
     nrm = np.tile([0, 0, 1.0], (51, 1))

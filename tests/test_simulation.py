@@ -20,7 +20,7 @@ from scanplan.accuracy import laser_rays
 from scanplan.cloud import PointCloud, read_cloud, write_cloud
 from scanplan.errors import PlanningError, ScanplanError
 from scanplan.frames import rotation_zyz, viewpoint_frames
-from scanplan.geometry.nurbs import NurbsSurface, surface_points
+from scanplan.geometry.nurbs import NurbsSurface
 from scanplan.geometry.projection import closest_point_on_surface
 from scanplan.geometry.trim import TrimmedDomain
 from scanplan.sensor import load_sensor
@@ -32,7 +32,7 @@ from scanplan.simulation import (
     write_range_images,
 )
 
-from analytic_faces import FakeFace, FakeMesh, z_plane_face
+from analytic_faces import FakeFace, grid_mesh, z_plane_face
 
 
 def cylinder_face(face_id=2, radius=80.0, length=100.0):
@@ -43,26 +43,6 @@ def cylinder_face(face_id=2, radius=80.0, length=100.0):
     weights = np.array([[1.0, 1.0], [np.cos(h)] * 2, [1.0, 1.0]])
     surf = NurbsSurface(2, 1, [0, 0, 0, 1, 1, 1], [0, 0, 1, 1], ctrl, weights)
     return FakeFace(face_id, surf, TrimmedDomain.rectangle(0, 1, 0, 1))
-
-
-def grid_mesh(faces, n=(8, 4)):
-    """A coarse uv-grid tessellation with the PartMesh interface."""
-    verts, tris, fids, tuv = [], [], [], []
-    offset = 0
-    for face in faces:
-        u, v = np.meshgrid(np.linspace(0, 1, n[0] + 1), np.linspace(0, 1, n[1] + 1), indexing="ij")
-        uv = np.column_stack([u.ravel(), v.ravel()])
-        xyz = surface_points(face.surface, uv[:, 0], uv[:, 1])
-        idx = np.arange(uv.shape[0]).reshape(u.shape)
-        a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
-        t = np.concatenate([np.column_stack([a, b, c]), np.column_stack([a, c, d])])
-        verts.append(xyz)
-        tris.append(t + offset)
-        fids.append(np.full(t.shape[0], face.id))
-        tuv.append(uv[t])
-        offset += xyz.shape[0]
-    mesh = trimesh.Trimesh(np.vstack(verts), np.vstack(tris), process=False)
-    return FakeMesh(mesh, np.concatenate(fids), np.concatenate(tuv))
 
 
 def pose(x, y, h, phi=0.0, theta=180.0, psi=0.0):
