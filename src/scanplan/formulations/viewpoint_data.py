@@ -7,7 +7,8 @@ of the machine (:class:`Reach`, equations 18 and 19) and the cutting
 constraints (:class:`Cut` and its kinds :class:`HalfSpaceCut` and
 :class:`PointClearanceCut`, section 7, equations 20 and 21, whose expressions
 are written over components so that they evaluate on CasADi symbols and on
-floats alike), and what it returns (:class:`Solution`, section 9).
+floats alike), and what it returns (:class:`Solution`, section 9). Their
+mathematics, gathered: ``formulations/viewpoint_data.md``.
 """
 
 from __future__ import annotations
