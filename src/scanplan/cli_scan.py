@@ -223,14 +223,14 @@ def order(
     options = OrderOptions(home_mm=_home(home), turn_speed_deg_s=turn_speed)
     built = None
     if scene is not None:
-        from scanplan.visibility.scene import load_scene
+        from scanplan.visibility.scene import Scene, read_scene_objects
 
         placed = _part(part if part is not None else Path(pl.part["path"]))
         matrix = np.asarray(pl.part_to_frame, dtype=float)
         if not np.allclose(matrix, np.eye(4)):
             placed = placed.transformed(matrix)
-        tol = float(np.clip(1e-3 * placed.diagonal_mm, 0.01, 0.2))
-        built = load_scene(scene, placed.tessellate(tol), tessellation_tol_mm=tol)
+        name, objects = read_scene_objects(scene)
+        built = Scene.from_part(placed, objects, name=name)
     result = order_plan(pl, load_sensor(sensor), scene=built, options=options)
     result.write_json(output)
     q = result.sequence

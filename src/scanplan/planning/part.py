@@ -63,11 +63,6 @@ def part_voxels(part, voxel_mm: float | None = None) -> VoxelModel:
     return VoxelModel.from_triangles(np.asarray(mesh.triangles), size)
 
 
-def scene_tolerance_mm(part) -> float:
-    """Chordal tolerance of the part's tessellation in its scene: 1e-3 of its diagonal, within [0.01, 0.2] mm."""
-    return float(np.clip(1e-3 * part.diagonal_mm, 0.01, 0.2))
-
-
 def part_scene(part, options: PlanOptions, objects: Sequence = (), name: str = ""):
     """The part as planned (faces turned outward) and its scene.
 
@@ -95,8 +90,7 @@ def part_scene(part, options: PlanOptions, objects: Sequence = (), name: str = "
     from scanplan.visibility.orientation import orient_outward
     from scanplan.visibility.scene import Scene
 
-    tol = scene_tolerance_mm(part)
-    own = Scene.from_part_mesh(part.tessellate(tol), tessellation_tol_mm=tol, name=name)
+    own = Scene.from_part(part, name=name)
     turned: tuple[int, ...] = ()
     if options.orient_faces:
         part, turned = orient_outward(part, own)
