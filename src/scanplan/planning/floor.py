@@ -1,0 +1,185 @@
+"""The accuracy floor of surface points: the best modelled accuracy any pose can give them.
+
+For each point, sight lines over the cone of admissible angles from its normal
+are cast against the scene (the part and the objects around it) with Embree;
+the floor is the least sigma and the least expected distance to the surface over
+the free ones (``formulations/accuracy_floor.md``, equations 5 and 6, section 5
+for the directions). No plan is built from it: it is the yardstick a plan, or a
+comparison of two plans, is read against.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from scanplan.errors import PlanningError
+from scanplan.formulations.accuracy_floor import cone_half_angle_deg, incidence_table, line_floor
+from scanplan.visibility.scene import Scene
+from scanplan.visibility.sightlines import sight_segments, sightlines
+
+__all__ = ["AccuracyFloor", "tangent_frames", "cone_directions", "accuracy_floor"]
+
+
+@dataclass(frozen=True, eq=False)
+class AccuracyFloor:
+    """Floors of a set of surface points (equations 5 and 6).
+
+    Attributes
+    ----------
+    sigma_mm : (n,) float, mm
+        Least modelled sigma; ``inf`` where no sight line is free.
+    distance_mm : (n,) float, mm
+        Least expected distance of a measured point to the surface.
+    theta_deg : (n,) float, degrees
+        Angle from the normal of the line attaining ``distance_mm``.
+    direction : (n, 3) float
+        That line's unit direction, from the point towards the sensor.
+    spacing_deg : float, degrees
+        The finest direction spacing searched (section 5).
+    """
+
+    sigma_mm: np.ndarray
+    distance_mm: np.ndarray
+    theta_deg: np.ndarray
+    direction: np.ndarray
+    spacing_deg: float
+
+    @property
+    def reachable(self) -> np.ndarray:
+        """(n,) bool: some free sight line within the incidence limits."""
+        return np.isfinite(self.sigma_mm)
+
+
+def tangent_frames(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit tangents ``(a1, a2)`` per normal, with ``(a1, a2, n)`` right-handed.
+
+    Parameters
+    ----------
+    normals : (n, 3) float
+        Unit normals.
+
+    Returns
+    -------
+    a1, a2 : (n, 3) float
+    """
+    helper = np.where(np.abs(normals[:, :1]) < 0.9, np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]))
+    a1 = np.cross(normals, helper)
+    a1 /= np.linalg.norm(a1, axis=1, keepdims=True)
+    return a1, np.cross(normals, a1)
+
+
+def cone_directions(count: int, half_angle_deg: float) -> tuple[np.ndarray, float]:
+    """The normal and a Fibonacci spiral of ``count`` directions over a cone about +z (section 5).
+
+    Returns
+    -------
+    directions : (count + 1, 3) float
+        Unit vectors, the first one +z.
+    spacing_rad : float
+        ``sqrt(solid angle / count)``: the spiral's typical spacing.
+    """
+    if count < 1:
+        raise PlanningError(f"cone_directions: count: expected at least 1, got {count}")
+    if not 0.0 < half_angle_deg < 90.0:
+        raise PlanningError(f"cone_directions: half angle: expected in (0, 90) degrees, got {half_angle_deg}")
+    lo = math.cos(math.radians(half_angle_deg))
+    i = np.arange(count) + 0.5
+    z = 1.0 - (1.0 - lo) * i / count
+    r = np.sqrt(np.maximum(1.0 - z * z, 0.0))
+    phi = i * math.pi * (3.0 - math.sqrt(5.0))
+    spiral = np.column_stack([r * np.cos(phi), r * np.sin(phi), z])
+    return np.vstack([[0.0, 0.0, 1.0], spiral]), math.sqrt(2.0 * math.pi * (1.0 - lo) / count)
+
+
+def _free_ranges(rays, scene: Scene, sensor, points: np.ndarray, dirs: np.ndarray) -> np.ndarray:
+    """(n, m) distances from each point to the first obstacle along each of its lines, ``inf`` where free."""
+    n, m, _ = dirs.shape
+    q = np.repeat(points, m, axis=0)
+    u = dirs.reshape(-1, 3)
+    starts, ends = sight_segments(q + sensor.standoff_max_mm * u, q, scene.exclude_tol_mm)
+    hits = rays.hits(starts, ends)
+    return (np.linalg.norm(starts - q, axis=1) + hits.distance_mm).reshape(n, m)
+
+
+def _angles_deg(dirs: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    return np.degrees(np.arccos(np.clip(np.einsum("nmk,nk->nm", dirs, normals), -1.0, 1.0)))
+
+
+def _around(best: np.ndarray, step_rad: float, k: int) -> np.ndarray:
+    """(n, k*k, 3): a square of directions about each of ``best`` (n, 3), ``step_rad`` apart."""
+    b1, b2 = tangent_frames(best)
+    offsets = step_rad * (np.arange(k) - (k - 1) / 2.0)
+    i, j = np.meshgrid(offsets, offsets, indexing="ij")
+    d = best[:, None, :] + i.reshape(1, -1, 1) * b1[:, None, :] + j.reshape(1, -1, 1) * b2[:, None, :]
+    return d / np.linalg.norm(d, axis=2, keepdims=True)
+
+
+def accuracy_floor(scene: Scene, sensor, points: np.ndarray, normals: np.ndarray, *, directions: int = 256,
+                   refine: int = 5, chunk_rays: int = 1 << 20) -> AccuracyFloor:
+    """The accuracy floor of surface points among the scene's obstacles (equations 5 and 6).
+
+    Parameters
+    ----------
+    scene : Scene
+        The part's tessellation and the objects around it (in the points' frame).
+    sensor : Sensor
+    points : (n, 3) float, mm
+        Points on the part's surface.
+    normals : (n, 3) float
+        Their unit normals, pointing to the side to be seen.
+    directions : int
+        Fibonacci directions over the cone (section 5), besides the normal.
+    refine : int
+        Refinement levels (section 5): at each, the 3 x 3 directions about each
+        point's best line so far (for sigma and for the distance), their spacing
+        half the spiral's at the first level and halved at each; 0 for none.
+    chunk_rays : int
+        Rays per Embree call.
+
+    Returns
+    -------
+    AccuracyFloor
+    """
+    p = np.asarray(points, dtype=float).reshape(-1, 3)
+    nrm = np.asarray(normals, dtype=float).reshape(-1, 3)
+    if p.shape != nrm.shape:
+        raise PlanningError(f"accuracy_floor: normals: expected {p.shape}, got {nrm.shape}")
+    if refine < 0:
+        raise PlanningError(f"accuracy_floor: refine: expected >= 0, got {refine}")
+    top = cone_half_angle_deg(sensor)
+    local, spacing = cone_directions(directions, top)
+    table = incidence_table(sensor)
+    rays = sightlines(scene, "embree")
+    n = p.shape[0]
+    sigma, dist, theta = np.full(n, np.inf), np.full(n, np.inf), np.full(n, np.nan)
+    best_dir = np.full((n, 3), np.nan)
+    step = spacing / 2.0 ** refine
+    per = max(1, chunk_rays // (local.shape[0] + 18 * refine))
+    for lo in range(0, n, per):
+        sl = slice(lo, min(n, lo + per))
+        q, nn = p[sl], nrm[sl]
+        a1, a2 = tangent_frames(nn)
+        dirs = local[None, :, 0:1] * a1[:, None] + local[None, :, 1:2] * a2[:, None] + local[None, :, 2:3] * nn[:, None]
+        th = _angles_deg(dirs, nn)
+        s, e, bs, bd = line_floor(sensor, table, th, _free_ranges(rays, scene, sensor, q, dirs))
+        rows = np.arange(q.shape[0])
+        u_s, u_d, t_d = dirs[rows, bs], dirs[rows, bd], th[rows, bd]
+        for level in range(refine):
+            near = np.concatenate([_around(u_s, spacing / 2.0 ** (level + 1), 3),
+                                   _around(u_d, spacing / 2.0 ** (level + 1), 3)], axis=1)
+            th2 = _angles_deg(near, nn)
+            h2 = np.where(th2 <= top, _free_ranges(rays, scene, sensor, q, near), 0.0)
+            s2, e2, bs2, bd2 = line_floor(sensor, table, th2, h2)
+            better_s, better_d = s2 < s, e2 < e
+            s, e = np.where(better_s, s2, s), np.where(better_d, e2, e)
+            u_s = np.where(better_s[:, None], near[rows, bs2], u_s)
+            u_d = np.where(better_d[:, None], near[rows, bd2], u_d)
+            t_d = np.where(better_d, th2[rows, bd2], t_d)
+        sigma[sl], dist[sl] = s, e
+        ok = np.isfinite(e)
+        theta[sl] = np.where(ok, t_d, np.nan)
+        best_dir[sl] = np.where(ok[:, None], u_d, np.nan)
+    return AccuracyFloor(sigma, dist, theta, best_dir, math.degrees(step))

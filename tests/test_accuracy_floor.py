@@ -1,0 +1,122 @@
+"""The accuracy floor (formulations/accuracy_floor.md) against closed forms and a second minimiser."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.optimize import minimize_scalar
+
+from scanplan.formulations.accuracy_floor import cone_half_angle_deg, free_standoff_mm, incidence_table
+from scanplan.planning.floor import accuracy_floor, cone_directions
+from scanplan.sensor import load_sensor
+from scanplan.visibility.scene import Scene
+
+SENSOR = load_sensor("nrcc")
+
+
+def var_d(d):
+    a2, a1, a0 = SENSOR.var_d
+    return (a2 * d + a1) * d + a0
+
+
+def g_reference(theta_deg: float) -> float:
+    """Equation (3) by a bounded scalar minimiser over the roll, incidence limits as penalties."""
+    (ca, ka), (cb, kb) = SENSOR.var_alpha, SENSOR.var_beta
+    t = math.tan(math.radians(theta_deg))
+
+    def cost(chi):
+        a = math.degrees(math.atan(t * math.cos(chi)))
+        b = math.degrees(math.atan(t * math.sin(chi)))
+        over = max(0.0, a - SENSOR.alpha_max_deg) + max(0.0, b - SENSOR.beta_max_deg)
+        return ca * math.exp(ka * a) + cb * math.exp(kb * b) + 1.0 * over
+
+    grid = np.linspace(0.0, math.pi / 2, 91)
+    start = grid[np.argmin([cost(c) for c in grid])]
+    res = minimize_scalar(cost, bounds=(max(0.0, start - 0.02), min(math.pi / 2, start + 0.02)), method="bounded",
+                          options={"xatol": 1e-10})
+    return float(res.fun)
+
+
+def scene_of(*meshes) -> Scene:
+    m = trimesh.util.concatenate(list(meshes))
+    return Scene(m.vertices, m.faces, np.zeros(len(m.faces), dtype=int), (), 0.01, "test")
+
+
+def box(lo, hi):
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    return trimesh.creation.box(extents=hi - lo, transform=trimesh.transformations.translation_matrix((lo + hi) / 2))
+
+
+@pytest.mark.parametrize("theta", [0.0, 5.0, 17.0, 30.0, 40.0, 44.0])
+def test_incidence_table_matches_a_scalar_minimiser(theta):
+    table = incidence_table(SENSOR)
+    assert table(np.array([theta]))[0] == pytest.approx(g_reference(theta), rel=2e-5)
+
+
+def test_incidence_table_is_infeasible_beyond_the_cone():
+    top = cone_half_angle_deg(SENSOR)
+    assert top == pytest.approx(math.degrees(math.atan(math.hypot(math.tan(math.radians(35)), math.tan(math.radians(35))))))
+    table = incidence_table(SENSOR)
+    assert np.isinf(table(np.array([top + 0.1]))[0]) and np.isfinite(table(np.array([top - 0.1]))[0])
+
+
+def test_free_standoff_clips_to_the_free_range():
+    d = free_standoff_mm(SENSOR, np.array([np.inf, 300.0, 200.0, 175.0, 170.0, 100.0]))
+    best = SENSOR.best_standoff_mm
+    assert d[0] == d[1] == best and d[2] == best and d[3] == 175.0
+    assert np.isnan(d[4]) and np.isnan(d[5])
+
+
+def test_cone_directions_cover_the_cone_evenly():
+    dirs, spacing = cone_directions(400, 40.0)
+    assert np.allclose(np.linalg.norm(dirs, axis=1), 1.0) and np.array_equal(dirs[0], [0.0, 0.0, 1.0])
+    assert np.all(dirs[:, 2] >= math.cos(math.radians(40.0)) - 1e-12)
+    # every direction of a dense check set lies within about one spacing of the spiral
+    check, _ = cone_directions(20000, 39.0)
+    nearest = np.arccos(np.clip(check @ dirs.T, -1, 1)).min(axis=1)
+    assert nearest.max() < spacing
+
+
+def test_open_plane_floor_is_the_sensor_optimum():
+    plate = box([-50, -50, -5], [50, 50, 0])
+    pts = np.column_stack([np.linspace(-20, 20, 7), np.zeros(7), np.zeros(7)])
+    fl = accuracy_floor(scene_of(plate), SENSOR, pts, np.tile([0.0, 0.0, 1.0], (7, 1)), directions=64, refine=3)
+    best = math.sqrt(var_d(SENSOR.best_standoff_mm) + SENSOR.var_alpha[0] + SENSOR.var_beta[0])
+    assert np.allclose(fl.sigma_mm, best, rtol=1e-12)
+    assert np.allclose(fl.distance_mm, math.sqrt(2 / math.pi) * best, rtol=1e-12)
+    assert np.allclose(fl.theta_deg, 0.0) and fl.reachable.all()
+
+
+def test_slot_wall_floor_follows_the_rim():
+    """A wall point at depth z in a slot of width w is seen at best at atan(z / w) from its normal."""
+    w, depth = 20.0, 60.0
+    left = box([-10, -400, -depth - 10], [0, 400, 0])
+    right = box([w, -400, -depth - 10], [w + 10, 400, 0])
+    bottom = box([-10, -400, -depth - 10], [w + 10, 400, -depth])
+    z = np.array([2.0, 6.0, 10.0, 15.0])
+    pts = np.column_stack([np.zeros_like(z), np.zeros_like(z), -z])
+    fl = accuracy_floor(scene_of(left, right, bottom), SENSOR, pts, np.tile([1.0, 0.0, 0.0], (z.size, 1)))
+    # sigma grows with the angle from the normal, so the least one sits on the rim's sight line
+    exact = np.degrees(np.arctan(z / w))
+    truth = np.sqrt(var_d(SENSOR.best_standoff_mm) + np.array([g_reference(t) for t in exact]))
+    assert fl.reachable.all()
+    assert np.all(fl.sigma_mm >= truth * (1 - 1e-9))
+    assert np.all(fl.sigma_mm <= truth * 1.005)
+    assert np.all(fl.theta_deg >= exact - 1e-6) and np.all(fl.theta_deg <= exact + 2 * fl.spacing_deg)
+    # the expected distance's floor: sqrt(2 / pi) sigma cos(theta), least on the rim's line too
+    dist = math.sqrt(2 / math.pi) * np.cos(np.radians(exact)) * truth
+    assert np.all(fl.distance_mm >= dist * (1 - 1e-9)) and np.all(fl.distance_mm <= dist * 1.005)
+
+
+def test_deep_slot_wall_has_no_floor():
+    """Deeper than w * tan(theta_max) no admissible line leaves the slot."""
+    w = 10.0
+    scene = scene_of(box([-10, -400, -200], [0, 400, 0]), box([w, -400, -200], [w + 10, 400, 0]),
+                     box([-10, -400, -210], [w + 10, 400, -200]))
+    top = cone_half_angle_deg(SENSOR)
+    z = np.array([0.8, 1.2]) * w * math.tan(math.radians(top))
+    fl = accuracy_floor(scene, SENSOR, np.column_stack([np.zeros(2), np.zeros(2), -z]), np.tile([1.0, 0.0, 0.0], (2, 1)))
+    assert fl.reachable.tolist() == [True, False]
