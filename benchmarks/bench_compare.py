@@ -10,7 +10,9 @@ coverage from all points within 0.5 mm).
 
 Goals (issue 6): ratio (mean distance with / without) below 1 on every part with
 coverage at least the baseline's; at most 0.65 on the parts with inclined or
-freeform faces (the impeller, the bracket, the freeform hood), 0.6 the aim.
+freeform faces (the turbine blade, the impeller, the bracket, the freeform hood),
+0.6 the aim. Both plans are also read against the accuracy floor
+(:meth:`scanplan.comparison.Comparison.against_floor`).
 
 Each part runs in its own process (``--timeout`` seconds); run
 ``python benchmarks/bench_compare.py [--parts NAME ...]``. It prints the table
@@ -27,9 +29,16 @@ from _results import write_section
 
 ROOT = Path(__file__).resolve().parents[1]
 PARTS = ["BoredCube.igs", "cube_cylinder.igs", "pocket_rib.igs", "freeform_hood.igs", "sunglasses_lens.igs",
-         "example_45_faces.iges", "twoCars.igs", "bracket.iges", "hammer.iges", "impeller.igs"]
-FREEFORM = {"freeform_hood.igs", "bracket.iges", "impeller.igs"}
+         "example_45_faces.iges", "twoCars.igs", "bracket.iges", "hammer.iges", "impeller.igs", "aube_pleine.iges"]
+# The turbine blade is not bundled (its licence is GPL-2.0): read from the shared data when it is there.
+EXTERNAL = {"aube_pleine.iges": ROOT.parent / "shared" / "data" / "iges" / "catia-aoc-xchange" / "aube_pleine.iges"}
+FREEFORM = {"freeform_hood.igs", "bracket.iges", "impeller.igs", "aube_pleine.iges"}
 RATIO_GOAL = 0.65
+
+
+def part_path(name: str) -> Path:
+    """A bundled part, or the turbine blade from the shared data."""
+    return EXTERNAL.get(name, ROOT / "data" / "parts" / name)
 
 
 def one(name: str) -> dict:
@@ -43,7 +52,10 @@ def one(name: str) -> dict:
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        part = load_part(ROOT / "data" / "parts" / name)
+        path = part_path(name)
+        if not path.exists():
+            return {"part": name, "refused": f"{path} not found"}
+        part = load_part(path)
     tic = time.perf_counter()
     try:
         result = compare(part, load_sensor("nrcc"), seed=0)
@@ -60,16 +72,22 @@ def _um(x) -> str:
 def table(rows: list[dict]) -> str:
     head = ("| part | faces | viewpoints (with / without) | mean um (with / without) | ratio | RMS um (with / without) | "
             "p95 um (with / without) | coverage (with / without) | both cover: share, mean um (with / without), ratio "
-            "| scan time s (with / without) | points kept (with / without) | wall s | goals |")
-    lines = [head, "|" + "---|" * 13]
+            "| per area um (with / without) | floor um (with / without) | least ratio | "
+            "scan time s (with / without) | points kept (with / without) | wall s | goals |")
+    lines = [head, "|" + "---|" * 16]
     for r in rows:
         if "refused" in r:
-            lines.append(f"| {r['part']} | {r.get('faces', '-')} | - | - | - | - | - | - | - | - | - | - | not run: {r['refused']} |")
+            lines.append(f"| {r['part']} | {r.get('faces', '-')} |" + " - |" * 13 + f" not run: {r['refused']} |")
             continue
         a, b, q = r["strategy"], r["baseline"], r["ratio"]
         c = r.get("common_area") or {}
         shared = ("-" if c.get("ratio") is None else
                   f"{100 * c['area_share']:.1f} %, {_um(c['strategy_mean_mm'])} / {_um(c['baseline_mean_mm'])}, {c['ratio']:.3f}")
+        f = r.get("floor") or {}
+        fa, fb = f.get("strategy") or {}, f.get("baseline") or {}
+        per_area = f"{_um(fa.get('area_mean_mm'))} / {_um(fb.get('area_mean_mm'))}"
+        floors = f"{_um(fa.get('floor_mm'))} / {_um(fb.get('floor_mm'))}"
+        least = "-" if f.get("ratio_floor") is None else f"{f['ratio_floor']:.3f}"
         ok = q is not None and q < 1 and a["coverage"] >= b["coverage"]
         goal = "met" if ok else "not met"
         if r["part"] in FREEFORM:
@@ -77,7 +95,8 @@ def table(rows: list[dict]) -> str:
         lines.append(
             f"| {r['part']} | {r['faces']} | {a['viewpoints']} / {b['viewpoints']} | {_um(a['mean_mm'])} / {_um(b['mean_mm'])} | "
             f"{'-' if q is None else f'{q:.3f}'} | {_um(a['rms_mm'])} / {_um(b['rms_mm'])} | {_um(a['p95_mm'])} / {_um(b['p95_mm'])} | "
-            f"{100 * a['coverage']:.2f} % / {100 * b['coverage']:.2f} % | {shared} | {a['scan_time_s']:.0f} / {b['scan_time_s']:.0f} | "
+            f"{100 * a['coverage']:.2f} % / {100 * b['coverage']:.2f} % | {shared} | {per_area} | {floors} | {least} | "
+            f"{a['scan_time_s']:.0f} / {b['scan_time_s']:.0f} | "
             f"{a['points_kept']} / {b['points_kept']} | {r['seconds']:.0f} | {goal} |"
         )
     return "\n".join(lines)
@@ -97,6 +116,15 @@ def main() -> None:
         "random 200 000 of the kept points; coverage: share of the part's area with a kept point within 0.5 mm. "
         "Both cover: the model samples that both plans cover, and the mean distance of each plan's evaluated points "
         "nearest to them (the same surface measured both ways; the goals are judged on the overall ratio). "
+        "Per area: each model sample a plan covers takes the distance of its evaluated point nearest to it, samples "
+        "weighted by their area. Floor: the accuracy floor (scanplan.planning.floor, formulations/accuracy_floor.md) "
+        "over the same samples, on a random 50 000 of them: the least expected distance any sight line free of the "
+        "part gives each sample, whatever the pose (head collisions and one pose per laser line left out, so "
+        "no plan does better). Least ratio: the strategy's floor over the baseline's per-area mean, the smallest "
+        "per-area ratio any plan measuring the strategy's area could show against this baseline; above 1, the goal "
+        "'ratio below 1 with at least the baseline's coverage' is out of reach of every plan that measures that area "
+        "under the sensor model. The turbine blade (aube_pleine.iges, GPL-2.0, not bundled) is read from "
+        "shared/data/iges. "
         "Scan time: scanning moves at scan_speed_mm_s plus straight moves between them at travel_speed_mm_s, "
         "both plans ordered first (scanplan.ordering.order_plan: the ordering QP, rounding, 2-opt and Or-opt with "
         "direction flips, free start). "

@@ -189,6 +189,13 @@ def compare(
         typer.echo(f"on the {100 * common['area_share']:.1f} % of the area both plans cover: mean "
                    f"{_mm(common['baseline_mean_mm'])} without, {_mm(common['strategy_mean_mm'])} with, "
                    f"ratio {common['ratio']:.3f}")
+    floor = result.against_floor()
+    if floor is not None and floor["ratio_floor"] is not None:
+        a_f, b_f = floor["strategy"], floor["baseline"]
+        typer.echo(f"per unit area: mean {_mm(b_f['area_mean_mm'])} without, {_mm(a_f['area_mean_mm'])} with; "
+                   f"the best any pose could give the same areas (accuracy floor): {_mm(b_f['floor_mm'])}, "
+                   f"{_mm(a_f['floor_mm'])}; no plan measuring the strategy's area gets a ratio below "
+                   f"{floor['ratio_floor']:.3f}")
 
 
 def _home(text: Optional[str]):

@@ -8,6 +8,15 @@ each trajectory's points are kept on the face it was planned for
 points are evaluated against the exact model (:func:`scanplan.evaluation.evaluate`).
 The estimated scan time is the ordered tour's: scanning moves at
 ``scan_speed_mm_s`` plus the moves between scans at ``travel_speed_mm_s``.
+
+Both plans are also read against the accuracy floor (:mod:`scanplan.planning.floor`,
+``formulations/accuracy_floor.md``): the least expected distance any free sight
+line gives each model sample. Means are then taken per unit area (each covered
+sample takes the distance of the plan's evaluated point nearest to it, and the
+samples are weighted by the area they stand for), so that the
+floor over the area a plan measures bounds that plan's mean from below, and
+the floor over the strategy's area divided by the baseline's mean bounds the
+ratio any plan measuring that area could reach.
 """
 
 from __future__ import annotations
@@ -57,6 +66,18 @@ class PlanOutcome:
     covered: np.ndarray
     sample: np.ndarray
 
+    def sample_distances(self, index: ModelIndex) -> np.ndarray:
+        """Distance of the evaluated point nearest to each covered model sample (NaN elsewhere), mm.
+
+        The plan's distances spread over the area it measured, for means per unit area.
+        """
+        out = np.full(self.covered.shape, np.nan)
+        pts = self.simulation.cloud.points_mm[np.flatnonzero(self.kept)[self.evaluation.evaluated]]
+        if pts.shape[0] and self.covered.any():
+            _, k = cKDTree(pts).query(index.points_mm[self.covered], k=1)
+            out[self.covered] = self.evaluation.projection.distance_mm[np.asarray(k, dtype=int)]
+        return out
+
     def mean_on(self, samples: np.ndarray) -> float | None:
         """Mean distance of the evaluated points nearest to the flagged model samples, mm."""
         d = self.evaluation.projection.distance_mm[samples[self.sample]]
@@ -83,6 +104,9 @@ class Comparison:
     strategy: PlanOutcome
     baseline: PlanOutcome
     weights: np.ndarray | None = None
+    floor: Any = None
+    floor_samples: np.ndarray | None = None
+    index: ModelIndex | None = None
 
     @property
     def ratio(self) -> float | None:
@@ -103,10 +127,63 @@ class Comparison:
         return {"area_share": float(weights[both].sum() / weights.sum()), "strategy_mean_mm": a, "baseline_mean_mm": b,
                 "ratio": a / b if a is not None and b else None}
 
+    def against_floor(self) -> dict | None:
+        """Area-weighted means of both plans and the accuracy floor under them (module docstring).
+
+        Returns
+        -------
+        dict or None
+            ``None`` without a floor. Otherwise: ``samples`` (model samples the
+            floor was computed on), ``spacing_deg``, ``reachable_share`` (share of
+            the area some free sight line reaches); per plan (``strategy``,
+            ``baseline``) its ``area_mean_mm`` over the samples it measured and the
+            ``floor_mm`` over the same samples; ``ratio_area`` (strategy over
+            baseline, area-weighted); ``ratio_floor``: the strategy's floor over the
+            baseline's mean, the least area-weighted ratio any plan measuring the
+            strategy's area could show; and ``common``, the same on the samples both
+            plans measured.
+        """
+        if self.floor is None or self.weights is None or self.index is None:
+            return None
+        w = self.weights
+        pick = self.floor_samples
+        reach = np.zeros(w.size, dtype=bool)
+        reach[pick] = self.floor.reachable
+        fdist = np.full(w.size, np.nan)
+        fdist[pick] = self.floor.distance_mm
+        in_pick = np.zeros(w.size, dtype=bool)
+        in_pick[pick] = True
+
+        def weighted(values, mask):
+            return float(np.average(values[mask], weights=w[mask])) if mask.any() and w[mask].sum() > 0 else None
+
+        field = {"strategy": self.strategy.sample_distances(self.index), "baseline": self.baseline.sample_distances(self.index)}
+        out = {"samples": int(pick.size), "spacing_deg": self.floor.spacing_deg,
+               "reachable_share": float(w[pick][self.floor.reachable].sum() / w[pick].sum())}
+        for name, o in (("strategy", self.strategy), ("baseline", self.baseline)):
+            out[name] = {"area_mean_mm": weighted(field[name], o.covered),
+                         "floor_mm": weighted(fdist, o.covered & in_pick & reach),
+                         "measured_unreachable_share": float(w[o.covered & in_pick & ~reach].sum() / w[pick].sum())}
+        both = self.strategy.covered & self.baseline.covered
+        s_mean, b_mean = out["strategy"]["area_mean_mm"], out["baseline"]["area_mean_mm"]
+        s_floor = out["strategy"]["floor_mm"]
+        out["ratio_area"] = s_mean / b_mean if s_mean is not None and b_mean else None
+        out["ratio_floor"] = s_floor / b_mean if s_floor is not None and b_mean else None
+        c_floor = weighted(fdist, both & in_pick & reach)
+        c_s, c_b = weighted(field["strategy"], both), weighted(field["baseline"], both)
+        out["common"] = {"area_share": float(w[both].sum() / w.sum()), "floor_mm": c_floor,
+                         "strategy_area_mean_mm": c_s, "baseline_area_mean_mm": c_b,
+                         "ratio_area": c_s / c_b if c_s is not None and c_b else None,
+                         "ratio_floor": c_floor / c_b if c_floor is not None and c_b else None}
+        return out
+
     def to_json(self) -> dict:
         out = {"strategy": self.strategy.summary(), "baseline": self.baseline.summary(), "ratio": self.ratio}
         if self.weights is not None:
             out["common_area"] = self.common(self.weights)
+        floor = self.against_floor()
+        if floor is not None:
+            out["floor"] = floor
         return out
 
 
@@ -162,6 +239,7 @@ def compare(
     order: bool = True,
     simulation_options=None,
     evaluation_options: EvaluationOptions | None = None,
+    floor_samples: int = 50_000,
     progress=None,
 ) -> Comparison:
     """Plan, order, simulate and evaluate a part with the strategy and with the naive baseline.
@@ -181,6 +259,9 @@ def compare(
         Order both plans before simulating them (:func:`carry_out`).
     simulation_options : SimulationOptions, optional
     evaluation_options : EvaluationOptions, optional
+    floor_samples : int
+        Model samples (drawn at random with ``seed``) on which the accuracy floor
+        is computed (:meth:`Comparison.against_floor`); 0 for none.
     progress : callable, optional
         Called with a short description of each stage.
 
@@ -214,4 +295,29 @@ def compare(
         note(f"ordering, simulating and evaluating the {name}")
         outcomes.append(carry_out(plan, part, sensor, part_mesh=mesh, index=index, seed=seed, order=order,
                                   simulation_options=simulation_options, evaluation_options=eopts))
-    return Comparison(*outcomes, weights=np.asarray(index.weight_mm2, dtype=float))
+    weights = np.asarray(index.weight_mm2, dtype=float)
+    if floor_samples <= 0:
+        return Comparison(*outcomes, weights=weights)
+    note("computing the accuracy floor")
+    pick, floor = _floor(part, sensor, mesh, tol, index, floor_samples, seed)
+    return Comparison(*outcomes, weights=weights, floor=floor, floor_samples=pick, index=index)
+
+
+def _floor(part, sensor, mesh, tol: float, index: ModelIndex, count: int, seed: int):
+    """The accuracy floor on ``count`` random model samples, normals turned outward as the planner turns them."""
+    from scanplan.geometry.nurbs import surface_normals
+    from scanplan.planning.floor import accuracy_floor
+    from scanplan.visibility.orientation import orient_outward
+    from scanplan.visibility.scene import Scene
+
+    scene = Scene.from_part_mesh(mesh, tessellation_tol_mm=tol)
+    oriented, _ = orient_outward(part, scene)
+    n = index.points_mm.shape[0]
+    pick = np.sort(np.random.default_rng(seed).choice(n, size=min(n, int(count)), replace=False))
+    normals = np.empty((pick.size, 3))
+    fi = index.face_index[pick]
+    for k in np.unique(fi):
+        sel = fi == k
+        uv = index.uv[pick[sel]]
+        normals[sel] = surface_normals(oriented.faces[k].surface, uv[:, 0], uv[:, 1])
+    return pick, accuracy_floor(scene, sensor, index.points_mm[pick], normals)
