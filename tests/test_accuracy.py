@@ -13,9 +13,10 @@ import numpy as np
 import pytest
 
 import problems as pr
-from scanplan.accuracy import best_accuracy, laser_rays, measure_line, refine_ray_hits
+from scanplan.accuracy import best_accuracy, laser_rays, measure_line, ray_newton, refine_ray_hits
 from scanplan.frames import euler_zyz
 from scanplan.geometry.nurbs import NurbsSurface, surface_points
+from scanplan.geometry.tangents import surface_tangents
 from scanplan.geometry.trim import TrimmedDomain
 from scanplan.sensor import load_sensor
 
@@ -107,6 +108,25 @@ def test_refinement_converges_from_poor_seeds():
     hit = origins + t[:, None] * dirs
     np.testing.assert_allclose(hit[:, 2], np.sqrt(80.0**2 - origins[:, 0] ** 2), atol=1e-8)
     np.testing.assert_allclose(surface_points(face.surface, uv[:, 0], uv[:, 1]), hit, atol=1e-8)
+
+
+def test_ray_newton_returns_the_tangents_at_its_solution_and_stops_on_singular_rays():
+    face = cylinder_face()
+    rng = np.random.default_rng(4)
+    origins = np.column_stack([rng.uniform(-30, 30, 40), rng.uniform(-40, 40, 40), np.full(40, 300.0)])
+    dirs = np.tile([0, 0, -1.0], (40, 1))
+    origins[-1], dirs[-1] = [0.0, 0.0, 300.0], [0.0, 1.0, 0.0]  # along the generators: a singular system
+    u, v, t, ok, tan = ray_newton(face.surface, origins.T.copy(), dirs.T.copy(), np.full(40, 200.0),
+                                  np.full(40, 0.5), np.full(40, 0.5))
+    assert np.all(ok[:-1]) and not ok[-1]
+    hit = origins[:-1] + t[:-1, None] * dirs[:-1]
+    np.testing.assert_allclose(hit[:, 2], np.sqrt(80.0**2 - origins[:-1, 0] ** 2), atol=1e-8)
+    ref = surface_tangents(face.surface, u[:-1], v[:-1])
+    np.testing.assert_allclose(tan[:, :, :-1], ref[1:], rtol=0, atol=1e-12 * np.abs(ref[1:]).max())
+    assert np.all(np.isnan(tan[:, :, -1]))
+    uv, t2, ok2 = refine_ray_hits(face.surface, origins, dirs, np.full(40, 200.0), np.full((40, 2), 0.5))
+    np.testing.assert_array_equal(ok2, ok)
+    np.testing.assert_allclose(uv[:-1], np.column_stack([u, v])[:-1], rtol=0, atol=1e-14)
 
 
 def test_other_faces_occlude_and_are_reported(nrcc):

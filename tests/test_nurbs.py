@@ -27,6 +27,7 @@ from scanplan.geometry.nurbs import (
     surface_points,
 )
 from scanplan.geometry.projection import closest_point_on_curve, closest_point_on_surface
+from scanplan.geometry.tangents import normals_from_tangents, surface_tangents
 
 S2 = np.sqrt(0.5)
 
@@ -423,6 +424,52 @@ def test_collapsed_edge_of_a_random_patch_has_finite_normals():
     np.testing.assert_allclose(np.linalg.norm(n_edge, axis=1), 1.0, atol=1e-12)
     near = surface_normals(t, u, np.full_like(u, 1 - 1e-6))  # the limit from inside
     assert np.min(np.einsum("md,md->m", n_edge, near)) > 1 - 1e-4
+
+
+# ---------------------------------------------------------------------------
+# points and tangents laid out for ray refinement
+# ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_surface_tangents_match_geomdl(seed):
+    rng = np.random.default_rng(1300 + seed)
+    s = random_surface(rng)
+    if seed % 2:  # equal weights: the polynomial branch
+        s = NurbsSurface(s.degree_u, s.degree_v, s.knots_u, s.knots_v, s.control_points, np.full(s.weights.shape, 2.5))
+    g = to_geomdl_surface(s)
+    u = sample_params(rng, s.knots_u, s.degree_u, 25)
+    v = sample_params(rng, s.knots_v, s.degree_v, 25)
+    m = min(u.size, v.size)
+    u, v = rng.permutation(u)[:m], rng.permutation(v)[:m]
+    got = surface_tangents(s, u, v)
+    assert got.shape == (3, 3, m)
+    ref = np.array([g.derivatives(float(a), float(b), order=1) for a, b in zip(u, v)])
+    assert rel_err(got[0].T, ref[:, 0, 0]) < 1e-9
+    assert rel_err(got[1].T, ref[:, 1, 0]) < 1e-9
+    assert rel_err(got[2].T, ref[:, 0, 1]) < 1e-9
+
+
+def test_surface_tangents_in_blocks_and_clamped_like_surface_derivatives():
+    rng = np.random.default_rng(1400)
+    s = random_surface(rng, 3)
+    u = np.r_[rng.uniform(-0.2, 1.2, 20000), 0.0, 1.0]
+    v = np.r_[rng.uniform(-0.2, 1.2, 20000), 1.0, 0.0]
+    got = surface_tangents(s, u, v)
+    ref = surface_derivatives(s, u, v, 1)
+    for row, (k, l) in enumerate([(0, 0), (1, 0), (0, 1)]):
+        np.testing.assert_allclose(got[row].T, ref[:, k, l], rtol=0, atol=1e-11 * np.abs(ref[:, k, l]).max())
+
+
+def test_normals_from_tangents_equal_surface_normals_including_poles():
+    s = sphere(3.0)
+    rng = np.random.default_rng(2)
+    u = np.r_[rng.uniform(0, 1, 300), 0.0, 0.4, 1.0, 0.2]
+    v = np.r_[rng.uniform(0, 1, 300), 0.0, 0.0, 1.0, 1.0]  # the last four at the poles
+    tan = surface_tangents(s, u, v)
+    n = normals_from_tangents(s, u, v, tan[1], tan[2])
+    np.testing.assert_allclose(n.T, surface_normals(s, u, v), atol=1e-12)
+    np.testing.assert_allclose(n[:, -4:-2].T, [[0, 0, -1]] * 2, atol=1e-12)
 
 
 # ---------------------------------------------------------------------------

@@ -11,7 +11,14 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
-from scanplan.visibility.rays import barycentric_uv, first_hits, intersector
+from scanplan.visibility.rays import (
+    barycentric_uv,
+    embree_directions,
+    embree_origins,
+    first_hits,
+    first_triangles,
+    intersector,
+)
 
 from analytic_faces import FakeMesh
 
@@ -102,3 +109,18 @@ def test_barycentric_uv_of_a_point_off_the_triangle_stays_in_its_parameter_image
     outside = corners[0] + 1.5 * (corners[1] - corners[0])  # beyond corner 1 along the edge
     got = barycentric_uv(pm, np.array([3]), outside[None])
     np.testing.assert_allclose(got[0], pm.triangle_uv[3, 1], atol=1e-12)
+
+
+def test_first_triangles_on_converted_rays_equal_intersects_first():
+    # two sheets, rays from many origins at many angles, some missing: the same triangles as trimesh's call
+    near, far = plane_mesh((9, 7), z_shift=5.0), plane_mesh((9, 7))
+    both = trimesh.util.concatenate([near.mesh, far.mesh])
+    pm = FakeMesh(both, np.r_[near.face_ids, far.face_ids], np.concatenate([near.triangle_uv, far.triangle_uv]))
+    rng = np.random.default_rng(11)
+    origins = rng.uniform([-40, -20, 150], [140, 70, 250], (3000, 3))
+    dirs = unit(rng.normal([0, 0, -1], 0.4, (3000, 3)))
+    caster = intersector(pm)
+    expected = caster.intersects_first(origins, dirs)
+    assert 0 < np.count_nonzero(expected >= 0) < expected.size
+    got = first_triangles(caster, embree_origins(caster, origins), embree_directions(dirs))
+    np.testing.assert_array_equal(got, expected)

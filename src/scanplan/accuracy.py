@@ -28,7 +28,8 @@ import numpy as np
 
 from scanplan.errors import GeometryError, SensorError
 from scanplan.frames import viewpoint_frames
-from scanplan.geometry.nurbs import NurbsSurface, surface_derivatives, surface_normals
+from scanplan.geometry.nurbs import NurbsSurface, surface_normals
+from scanplan.geometry.tangents import surface_tangents
 from scanplan.sensor import PLANE_TOL_MM, Sensor, measure
 from scanplan.visibility.rays import barycentric_uv, first_hits, intersector
 
@@ -37,6 +38,7 @@ __all__ = [
     "BestAccuracy",
     "laser_rays",
     "refine_ray_hits",
+    "ray_newton",
     "measure_line",
     "best_accuracy",
 ]
@@ -168,6 +170,7 @@ def refine_ray_hits(
 
     The Jacobian is ``[S_u, S_v, -d]`` (first derivatives, The NURBS Book A4.4);
     steps that leave the parameter rectangle are shortened to stay in it.
+    See :func:`ray_newton` for the iteration.
 
     Parameters
     ----------
@@ -187,35 +190,117 @@ def refine_ray_hits(
     t : (m,) float, mm
     converged : (m,) bool
     """
-    u0, u1, v0, v1 = surface.domain
-    lo, hi = np.array([u0, v0]), np.array([u1, v1])
-    uv = np.clip(np.array(uv0, dtype=float), lo, hi)
+    o = np.ascontiguousarray(np.asarray(origins, dtype=float).reshape(-1, 3).T)
+    d = np.ascontiguousarray(np.asarray(directions, dtype=float).reshape(-1, 3).T)
+    uv0 = np.asarray(uv0, dtype=float).reshape(-1, 2)
+    u, v, t, done, _ = ray_newton(surface, o, d, t0, uv0[:, 0], uv0[:, 1], tol_mm=tol_mm, max_iter=max_iter)
+    return np.column_stack([u, v]), t, done
+
+
+def ray_newton(
+    surface: NurbsSurface,
+    origins: np.ndarray,
+    directions: np.ndarray,
+    t0: np.ndarray,
+    u0: np.ndarray,
+    v0: np.ndarray,
+    *,
+    tol_mm: float = 1e-9,
+    max_iter: int = 30,
+):
+    """Newton's method for ray-surface hits, components first, with the tangents at the solution.
+
+    Each iteration evaluates ``S, S_u, S_v`` (:func:`scanplan.geometry.nurbs.surface_tangents`)
+    at the rays still active; a ray stops as soon as ``|S(u, v) - (o + t d)| < tol_mm``
+    there, and the derivatives of that evaluation are returned with it, so that
+    its normal needs no further evaluation.  The Newton system
+    ``[S_u, S_v, -d] (du, dv, dt) = -(S - o - t d)`` is solved by Cramer's rule
+    (``det = -(S_u x S_v) . d``); a step is shortened to the largest fraction
+    ``<= 1`` that keeps ``(u, v)`` in the parameter rectangle.  A ray whose
+    system is singular stops, not converged.
+
+    Parameters
+    ----------
+    surface : NurbsSurface
+    origins, directions : (3, m) float
+        Ray origins (mm) and unit directions, components first.
+    t0 : (m,) float, mm
+        Start ranges.
+    u0, v0 : (m,) float
+        Start parameters (clipped to the parameter rectangle).
+    tol_mm : float, mm
+    max_iter : int
+        Largest number of Newton steps.
+
+    Returns
+    -------
+    u, v : (m,) float
+    t : (m,) float, mm
+    converged : (m,) bool
+    tangents : (2, 3, m) float
+        ``S_u`` and ``S_v`` at ``(u, v)`` where converged (NaN elsewhere).
+    """
+    ulo, uhi, vlo, vhi = surface.domain
+    m = np.shape(t0)[0]
+    u = np.clip(np.array(u0, dtype=float), ulo, uhi)
+    v = np.clip(np.array(v0, dtype=float), vlo, vhi)
     t = np.array(t0, dtype=float)
-    done = np.zeros(t.shape, dtype=bool)
-    active = np.flatnonzero(np.isfinite(t) & np.all(np.isfinite(uv), axis=1))
-    for _ in range(max_iter):
-        if active.size == 0:
+    done = np.zeros(m, dtype=bool)
+    tangents = np.full((2, 3, m), np.nan)
+    idx = np.flatnonzero(np.isfinite(t) & np.isfinite(u) & np.isfinite(v))
+    full = idx.size == m
+    ua, va, ta = (u, v, t) if full else (u[idx], v[idx], t[idx])
+    oa, da = (origins, directions) if full else (origins[:, idx], directions[:, idx])
+    tol2 = float(tol_mm) ** 2
+    for _ in range(max_iter + 1):
+        if idx.size == 0:
             break
-        ders = surface_derivatives(surface, uv[active, 0], uv[active, 1], 1)
-        resid = ders[:, 0, 0] - (origins[active] + t[active, None] * directions[active])
-        small = np.linalg.norm(resid, axis=1) < tol_mm
-        done[active[small]] = True
-        active, ders, resid = active[~small], ders[~small], resid[~small]
-        if active.size == 0:
+        ders = surface_tangents(surface, ua, va)
+        r = ders[0] - oa - ta * da  # residual (3, k)
+        small = np.einsum("ik,ik->k", r, r) < tol2
+        n_small = int(np.count_nonzero(small))
+        if n_small:
+            hit = idx[small]
+            u[hit], v[hit], t[hit] = ua[small], va[small], ta[small]
+            done[hit] = True
+            tangents[:, :, hit] = ders[1:, :, small]
+            if n_small == idx.size:
+                idx = idx[:0]
+                break
+            keep = ~small
+            idx, ua, va, ta = idx[keep], ua[keep], va[keep], ta[keep]
+            oa, da, ders, r = oa[:, keep], da[:, keep], ders[:, :, keep], r[:, keep]
+        if _ == max_iter:
             break
-        jac = np.stack([ders[:, 1, 0], ders[:, 0, 1], -directions[active]], axis=2)
-        try:
-            step = np.linalg.solve(jac, -resid[..., None])[..., 0]
-        except np.linalg.LinAlgError:
-            step = np.linalg.lstsq(jac.reshape(-1, 3), -resid.reshape(-1), rcond=None)[0].reshape(-1, 3)
-        # shorten steps to the parameter rectangle: largest s <= 1 with uv + s step inside
-        duv = step[:, :2]
+        su, sv = ders[1], ders[2]
+        # Cramer's rule on [S_u, S_v, -d] x = -r
+        nrm = _cross(su, sv)
         with np.errstate(divide="ignore", invalid="ignore"):
-            room = np.where(duv > 0, (hi - uv[active]) / duv, np.where(duv < 0, (lo - uv[active]) / duv, np.inf))
-        scale = np.clip(np.min(room, axis=1), 0.0, 1.0)
-        uv[active] = np.clip(uv[active] + scale[:, None] * duv, lo, hi)
-        t[active] = t[active] + scale * step[:, 2]
-    return uv, t, done
+            inv = -1.0 / np.einsum("ik,ik->k", nrm, da)  # 1 / det
+            rxd = _cross(r, da)
+            du = np.einsum("ik,ik->k", r, _cross(sv, da)) * inv
+            dv = np.einsum("ik,ik->k", su, rxd) * inv
+            dt = -np.einsum("ik,ik->k", r, nrm) * inv
+            room_u = np.where(du > 0, (uhi - ua) / du, np.where(du < 0, (ulo - ua) / du, np.inf))
+            room_v = np.where(dv > 0, (vhi - va) / dv, np.where(dv < 0, (vlo - va) / dv, np.inf))
+        scale = np.clip(np.minimum(room_u, room_v), 0.0, 1.0)
+        ok = np.isfinite(du) & np.isfinite(dv) & np.isfinite(dt)
+        if not ok.all():  # singular system: stop that ray where it is
+            bad = idx[~ok]
+            u[bad], v[bad], t[bad] = ua[~ok], va[~ok], ta[~ok]
+            idx, ua, va, ta, oa, da = idx[ok], ua[ok], va[ok], ta[ok], oa[:, ok], da[:, ok]
+            du, dv, dt, scale = du[ok], dv[ok], dt[ok], scale[ok]
+        ua = np.clip(ua + scale * du, ulo, uhi)
+        va = np.clip(va + scale * dv, vlo, vhi)
+        ta = ta + scale * dt
+    if idx.size:
+        u[idx], v[idx], t[idx] = ua, va, ta
+    return u, v, t, done, tangents
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross products of (3, k) columns."""
+    return np.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
 def measure_line(

@@ -41,7 +41,7 @@ from scanplan.cloud import PointCloud
 from scanplan.errors import PlanningError, ScanplanError, SensorError
 from scanplan.frames import viewpoint_frames
 from scanplan.sensor import Sensor, incidence_angles_deg, math_namespace, ray_geometry, variance_terms
-from scanplan.visibility.rays import barycentric_uv, first_hits, intersector
+from scanplan.visibility.rays import embree_directions, embree_origins, first_triangles, intersector
 
 __all__ = [
     "SimulationOptions",
@@ -244,7 +244,11 @@ def _check_poses(poses, offsets) -> tuple[np.ndarray, np.ndarray]:
 
 
 class _Refiner:
-    """Exact first hits of rays on the faces, from Embree's hits on the tessellation."""
+    """Exact first hits of rays on the faces, from Embree's hits on the tessellation.
+
+    Arrays of rays and hits are components first ((3, k) origins, directions
+    and points), so that the arithmetic of every stage runs on contiguous rows.
+    """
 
     def __init__(self, part_mesh: Any, faces: Sequence[Any]) -> None:
         self.mesh = part_mesh
@@ -256,6 +260,7 @@ class _Refiner:
         missing = sorted(set(np.unique(self.tri_face).tolist()) - set(self.faces))
         if missing:
             raise ScanplanError(f"simulate_scans: the mesh has faces {missing[:5]} that are not among the faces given")
+        self.tri_data = _triangle_table(np.asarray(part_mesh.mesh.triangles, dtype=float), self.tri_uv)
         # (vertex, face) incidences with the vertex's parameters on that face, sorted by vertex
         vert = self.corners.ravel()
         face = np.repeat(self.tri_face, 3)
@@ -265,46 +270,94 @@ class _Refiner:
         self.inc_uv = self.tri_uv.reshape(-1, 2)[key]
         self.inc_start = np.searchsorted(self.inc_vertex, np.arange(int(vert.max(initial=-1)) + 2))
 
-    def cast(self, origins: np.ndarray, dirs: np.ndarray):
-        """Embree first hits: ray index, triangle, float64 location on the triangle and range."""
-        return first_hits(self.caster, self.mesh, origins, dirs)
+    def mesh_hits(self, tri: np.ndarray, o: np.ndarray, d: np.ndarray):
+        """Range on the hit triangle's plane (float64) and the parameters interpolated there.
 
-    def _inside_triangle(self, tri: np.ndarray, uv: np.ndarray) -> np.ndarray:
+        The same as :func:`scanplan.visibility.rays.first_hits` and
+        :func:`~scanplan.visibility.rays.barycentric_uv`, from per-triangle
+        constants: corner ``a``, normal ``n = e1 x e2``, the dual vectors
+        ``g1, g2`` giving the barycentric coordinates ``(p - a) . g`` and the
+        corners' parameters.
+
+        Returns
+        -------
+        t : (k,) float, mm
+        u, v : (k,) float
+        """
+        c = self.tri_data.take(tri, axis=0).T  # (_TRI_COLUMNS, k)
+        a, n = c[0:3], c[3:6]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = _dot3(n, a - o) / _dot3(n, d)
+            rel = o + t * d - a
+            w1 = _dot3(rel, c[6:9])
+            w2 = _dot3(rel, c[9:12])
+            bary = np.clip(np.stack([1.0 - w1 - w2, w1, w2]), 0.0, 1.0)
+            bary /= bary.sum(axis=0)
+        u = bary[0] * c[12] + bary[1] * c[14] + bary[2] * c[16]
+        v = bary[0] * c[13] + bary[1] * c[15] + bary[2] * c[17]
+        return t, u, v
+
+    def _inside_triangle(self, tri: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Whether parameters lie in their seed triangle's uv corners (hence inside the trims)."""
         c = self.tri_uv[tri]
-        e1, e2, r = c[:, 1] - c[:, 0], c[:, 2] - c[:, 0], uv - c[:, 0]
+        e1, e2 = c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]
+        r0, r1 = u - c[:, 0, 0], v - c[:, 0, 1]
         det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
         with np.errstate(divide="ignore", invalid="ignore"):
-            a = (r[:, 0] * e2[:, 1] - r[:, 1] * e2[:, 0]) / det
-            b = (e1[:, 0] * r[:, 1] - e1[:, 1] * r[:, 0]) / det
+            a = (r0 * e2[:, 1] - r1 * e2[:, 0]) / det
+            b = (e1[:, 0] * r1 - e1[:, 1] * r0) / det
         return (a >= 0) & (b >= 0) & (a + b <= 1)
 
-    def refine(self, origins, dirs, ray, tri, loc, t_mesh):
-        """Exact hits: face id, uv, range and success per mesh hit."""
-        from scanplan.accuracy import refine_ray_hits
+    def refine(self, o: np.ndarray, d: np.ndarray, tri: np.ndarray, t_mesh: np.ndarray, u0: np.ndarray, v0: np.ndarray):
+        """Exact hits of the rays ``o + t d`` (3, k) first met on triangles ``tri``.
 
+        Each face's hits are refined together (:func:`scanplan.accuracy.ray_newton`);
+        those that leave their face's trims are tried on the faces at the hit
+        triangle's corners.
+
+        Returns
+        -------
+        fid : (k,) int
+            Face of each exact hit.
+        u, v, t : (k,) float
+        normals : (3, k) float
+            Unit surface normals where found.
+        ok : (k,) bool
+            Whether an exact hit inside the trims was found.
+        """
+        from scanplan.accuracy import ray_newton
+        from scanplan.geometry.tangents import normals_from_tangents
+
+        k = tri.size
         fid = self.tri_face[tri]
-        uv = barycentric_uv(self.mesh, tri, loc)
-        t = t_mesh.copy()
-        ok = np.zeros(ray.size, dtype=bool)
-        for f in np.unique(fid):
-            sel = np.flatnonzero(fid == f)
-            face = self.faces[int(f)]
-            uv_r, t_r, conv = refine_ray_hits(face.surface, origins[ray[sel]], dirs[ray[sel]], t_mesh[sel], uv[sel])
+        u, v, t = u0.copy(), v0.copy(), t_mesh.copy()
+        normals = np.full((3, k), np.nan)
+        ok = np.zeros(k, dtype=bool)
+        order = np.argsort(fid, kind="stable")
+        cuts = np.flatnonzero(np.diff(fid[order])) + 1
+        for sel in np.split(order, cuts) if k else []:
+            face = self.faces[int(fid[sel[0]])]
+            u_r, v_r, t_r, conv, tan = ray_newton(face.surface, o[:, sel], d[:, sel], t_mesh[sel], u0[sel], v0[sel])
             good = conv & (t_r > 0)
-            inside = good & self._inside_triangle(tri[sel], uv_r)
+            inside = good & self._inside_triangle(tri[sel], u_r, v_r)
             check = np.flatnonzero(good & ~inside)
             if check.size:
-                inside[check] = face.domain.contains(uv_r[check])
-            uv[sel], t[sel], ok[sel] = uv_r, t_r, inside
+                inside[check] = face.domain.contains(np.column_stack([u_r[check], v_r[check]]))
+            u[sel], v[sel], t[sel], ok[sel] = u_r, v_r, t_r, inside
+            mine = np.flatnonzero(inside)
+            if mine.size:
+                normals[:, sel[mine]] = normals_from_tangents(
+                    face.surface, u_r[mine], v_r[mine], tan[0][:, mine], tan[1][:, mine]
+                )
         bad = np.flatnonzero(~ok)
         if bad.size:
-            self._neighbours(origins, dirs, ray, tri, t_mesh, bad, fid, uv, t, ok)
-        return fid, uv, t, ok
+            self._neighbours(o, d, tri, t_mesh, bad, fid, u, v, t, normals, ok)
+        return fid, u, v, t, normals, ok
 
-    def _neighbours(self, origins, dirs, ray, tri, t_mesh, bad, fid, uv, t, ok) -> None:
+    def _neighbours(self, o, d, tri, t_mesh, bad, fid, u, v, t, normals, ok) -> None:
         """Try the faces at the hit triangle's corners for hits that left their face's trims (in place)."""
-        from scanplan.accuracy import refine_ray_hits
+        from scanplan.accuracy import ray_newton
+        from scanplan.geometry.tangents import normals_from_tangents
 
         verts = self.corners[tri[bad]].ravel()
         owner = np.repeat(bad, 3)
@@ -317,18 +370,57 @@ class _Refiner:
         owner, cand_face, cand_uv = owner[keep], cand_face[keep], cand_uv[keep]
         _, first = np.unique(np.column_stack([owner, cand_face]), axis=0, return_index=True)
         owner, cand_face, cand_uv = owner[first], cand_face[first], cand_uv[first]
-        best_t = np.full(ray.size, np.inf)
+        best_t = np.full(tri.size, np.inf)
         for f in np.unique(cand_face):
             sel = np.flatnonzero(cand_face == f)
             face = self.faces[int(f)]
             rows = owner[sel]
-            uv_r, t_r, conv = refine_ray_hits(face.surface, origins[ray[rows]], dirs[ray[rows]], t_mesh[rows], cand_uv[sel])
+            u_r, v_r, t_r, conv, tan = ray_newton(
+                face.surface, o[:, rows], d[:, rows], t_mesh[rows], cand_uv[sel, 0], cand_uv[sel, 1]
+            )
             good = conv & (t_r > 0)
-            good[good] = face.domain.contains(uv_r[good])
-            better = good & (t_r < best_t[rows])
+            good[good] = face.domain.contains(np.column_stack([u_r[good], v_r[good]]))
+            better = np.flatnonzero(good & (t_r < best_t[rows]))
+            if not better.size:
+                continue
             r = rows[better]
             best_t[r] = t_r[better]
-            fid[r], uv[r], t[r], ok[r] = f, uv_r[better], t_r[better], True
+            fid[r], u[r], v[r], t[r], ok[r] = f, u_r[better], v_r[better], t_r[better], True
+            normals[:, r] = normals_from_tangents(
+                face.surface, u_r[better], v_r[better], tan[0][:, better], tan[1][:, better]
+            )
+
+
+#: Columns of the per-triangle table of :func:`_triangle_table`.
+_TRI_COLUMNS = 18
+
+
+def _triangle_table(triangles: np.ndarray, tri_uv: np.ndarray) -> np.ndarray:
+    """Per-triangle constants of :meth:`_Refiner.mesh_hits`, (t, 18).
+
+    Columns: corner ``a`` (3), normal ``e1 x e2`` (3), ``g1 = (d11 e1 - d01 e2) / den``
+    and ``g2 = (d00 e2 - d01 e1) / den`` (3 each; ``d_ij`` the dot products of the
+    edges ``e1 = b - a``, ``e2 = c - a`` and ``den = d00 d11 - d01^2``, so that
+    ``(p - a) . g1`` and ``(p - a) . g2`` are the barycentric weights of ``b``
+    and ``c``), and the corners' ``(u, v)`` (6).
+    """
+    a = triangles[:, 0]
+    e1 = triangles[:, 1] - a
+    e2 = triangles[:, 2] - a
+    d00 = np.einsum("ij,ij->i", e1, e1)
+    d01 = np.einsum("ij,ij->i", e1, e2)
+    d11 = np.einsum("ij,ij->i", e2, e2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        den = (d00 * d11 - d01 * d01)[:, None]
+        g1 = (d11[:, None] * e1 - d01[:, None] * e2) / den
+        g2 = (d00[:, None] * e2 - d01[:, None] * e1) / den
+    table = np.concatenate([a, np.cross(e1, e2), g1, g2, tri_uv.reshape(-1, 6)], axis=1)
+    return np.ascontiguousarray(table)
+
+
+def _dot3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Dot products of (3, k) columns."""
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
 def simulate_scans(
@@ -365,6 +457,8 @@ def simulate_scans(
     -------
     ScanSimulation
     """
+    from scanplan.accuracy import laser_rays
+
     opts = options or SimulationOptions()
     poses, offsets = _check_poses(poses, scan_offsets_mm)
     n_vp = poses.shape[0]
@@ -373,53 +467,60 @@ def simulate_scans(
         raise SensorError(f"simulate_scans: trajectory_ids: expected ({n_vp},), got {traj.shape}")
     spacing = opts.profile_spacing_mm or sensor.scan_speed_mm_s / sensor.profile_rate_hz
     n_rays = int(opts.n_rays or sensor.points_per_line)
-    limit_a = opts.max_incidence_deg or sensor.alpha_max_deg
-    limit_b = opts.max_incidence_deg or sensor.beta_max_deg
+    limits = (opts.max_incidence_deg or sensor.alpha_max_deg, opts.max_incidence_deg or sensor.beta_max_deg)
     rng = np.random.default_rng(seed)
     clock = time.perf_counter()
     refiner = _Refiner(part_mesh, faces)
-    from scanplan.accuracy import laser_rays
 
     frames = viewpoint_frames(poses) if n_vp else np.zeros((0, 3, 3))
-    fan = [laser_rays(sensor, poses[i], n_rays)[1] for i in range(n_vp)]
+    fan = np.array([laser_rays(sensor, poses[i], n_rays)[1] for i in range(n_vp)]).reshape(n_vp, n_rays, 3)
+    fan32 = embree_directions(fan.reshape(-1, 3)).reshape(fan.shape)
     prof = [profile_offsets(offsets[i, 0], offsets[i, 1], spacing) for i in range(n_vp)]
-    per_chunk = max(1, opts.chunk_rays // n_rays)
-    # (viewpoint, profile) of every profile, then processed in blocks of about chunk_rays rays
+    # every profile: its viewpoint, its index along the move and its projection centre
     jobs_vp = np.repeat(np.arange(n_vp), [p.size for p in prof])
-    jobs_k = np.concatenate([np.arange(p.size) for p in prof]) if n_vp else np.zeros(0, dtype=int)
-    parts: list[dict] = []
+    jobs_k = np.concatenate([np.arange(p.size) for p in prof]) if n_vp else np.zeros(0, dtype=np.int64)
+    shift = np.concatenate(prof) if n_vp else np.zeros(0)
+    centres = poses[jobs_vp, :3] + shift[:, None] * frames[jobs_vp, :, 0]
+    centres32 = embree_origins(refiner.caster, centres)
+    frame_rows = np.ascontiguousarray(frames.reshape(n_vp, 9))  # t, s, b axes per row: frame[:, j] = axis j
+    out = _Outputs(jobs_vp.size * n_rays)
+    per_chunk = max(1, opts.chunk_rays // n_rays)
     cast_time = 0.0
     counts = np.zeros(3, dtype=np.int64)
     for start in range(0, jobs_vp.size, per_chunk):
-        jv, jk = jobs_vp[start:start + per_chunk], jobs_k[start:start + per_chunk]
-        shift = np.array([prof[v][k] for v, k in zip(jv.tolist(), jk.tolist())])
-        centre = poses[jv, :3] + shift[:, None] * frames[jv, :, 0]
-        dirs = np.concatenate([fan[v] for v in jv.tolist()])
-        origins = np.repeat(centre, n_rays, axis=0)
+        jv = jobs_vp[start:start + per_chunk]
+        o32 = np.repeat(centres32[start:start + per_chunk], n_rays, axis=0)
         tic = time.perf_counter()
-        ray, tri, loc, t_mesh = refiner.cast(origins, dirs)
+        tri = first_triangles(refiner.caster, o32, fan32[jv].reshape(-1, 3))
         cast_time += time.perf_counter() - tic
-        fid, uv, t, ok = refiner.refine(origins, dirs, ray, tri, loc, t_mesh)
-        counts[0] += ray.size
+        hit = np.flatnonzero(tri >= 0)
+        tri = tri[hit].astype(np.int64)
+        row = hit // n_rays + start  # profile of each hit
+        ray = hit % n_rays
+        vp = jobs_vp[row]
+        o = np.ascontiguousarray(centres[row].T)
+        d = np.ascontiguousarray(fan[vp, ray].T)
+        t_mesh, u0, v0 = refiner.mesh_hits(tri, o, d)
+        fid, u, v, t, normals, ok = refiner.refine(o, d, tri, t_mesh, u0, v0)
+        counts[0] += hit.size
         counts[1] += np.count_nonzero(~ok)
-        ray, fid, uv, t = ray[ok], fid[ok], uv[ok], t[ok]
-        block = _measure_block(sensor, refiner.faces, origins, dirs, frames, jv, ray, n_rays, fid, uv, t, limit_a, limit_b)
-        counts[2] += np.count_nonzero(~block.pop("keep"))
-        block["profile"] = jk[block["row"]]
-        block["viewpoint"] = jv[block["row"]]
-        parts.append(block)
-    keys = ("exact", "normal", "beam", "centre", "sigma", "d", "alpha", "beta", "face", "viewpoint", "profile", "ray")
-    empty = {"exact": (0, 3), "normal": (0, 3), "beam": (0, 3), "centre": (0, 3)}
-    data = {k: (np.concatenate([p[k] for p in parts]) if parts else np.zeros(empty.get(k, (0,)))) for k in keys}
+        sel = np.flatnonzero(ok)
+        keep = _measure_block(sensor, o[:, sel], d[:, sel], frame_rows[vp[sel]].T, t[sel], normals[:, sel], limits, out,
+                              fid[sel], row[sel], ray[sel])
+        counts[2] += sel.size - keep
+    data = out.finish()
     n = data["d"].size
     noise = rng.standard_normal(n) * data["sigma"] if opts.noise else np.zeros(n)
-    noisy = data["exact"] + noise[:, None] * data["beam"]
-    vp = data["viewpoint"].astype(np.int64)
-    cloud = PointCloud(noisy, data["face"].astype(np.int64), traj[vp], data["sigma"], data["centre"])
+    vp = jobs_vp[data["row"]]
+    ray = data["ray"]
+    noisy = fan[vp, ray]
+    noisy *= noise[:, None]
+    noisy += data["exact"]
+    cloud = PointCloud(noisy, data["face"], traj[vp], data["sigma"], centres[data["row"]])
     seconds = time.perf_counter() - clock
     return ScanSimulation(
         cloud=cloud, exact_mm=data["exact"], normals=data["normal"], viewpoint=vp,
-        profile=data["profile"].astype(np.int64), ray=data["ray"].astype(np.int64), d_mm=data["d"],
+        profile=jobs_k[data["row"]].astype(np.int64), ray=ray, d_mm=data["d"],
         alpha_deg=data["alpha"], beta_deg=data["beta"], noise_mm=noise, viewpoint_trajectory=traj,
         viewpoint_profiles=np.array([p.size for p in prof], dtype=np.int64), n_rays=n_rays,
         rays_cast=int(jobs_vp.size * n_rays), rays_hit=int(counts[0]), rays_dropped=int(counts[1]),
@@ -427,36 +528,55 @@ def simulate_scans(
     )
 
 
-def _measure_block(sensor, faces, origins, dirs, frames, jv, ray, n_rays, fid, uv, t, limit_a, limit_b) -> dict:
-    """Points, normals and measurement geometry of exact hits; keeps the measurable ones."""
-    from scanplan.geometry.nurbs import surface_normals
+class _Outputs:
+    """Per-point results written block by block into arrays sized for every ray, shrunk at the end."""
 
-    o, b = origins[ray], dirs[ray]
-    pts = o + t[:, None] * b
-    normals = np.empty_like(pts)
-    for f in np.unique(fid):
-        sel = np.flatnonzero(fid == f)
-        normals[sel] = surface_normals(faces[int(f)].surface, uv[sel, 0], uv[sel, 1])
-    flip = np.einsum("ij,ij->i", normals, b) > 0
-    normals[flip] *= -1.0
-    row = ray // n_rays
-    rot = frames[jv[row]]
+    _FIELDS = {"exact": (3, float), "normal": (3, float), "sigma": (0, float), "d": (0, float), "alpha": (0, float),
+               "beta": (0, float), "face": (0, np.int64), "row": (0, np.int64), "ray": (0, np.int64)}
+
+    def __init__(self, capacity: int) -> None:
+        self.size = 0
+        self.arrays = {k: np.empty((capacity, w) if w else capacity, dtype=dt) for k, (w, dt) in self._FIELDS.items()}
+
+    def add(self, **values: np.ndarray) -> None:
+        """Append rows; vectors are given components first, (3, k)."""
+        k = values["d"].size
+        sl = slice(self.size, self.size + k)
+        for name, arr in values.items():
+            self.arrays[name][sl] = arr.T if self._FIELDS[name][0] else arr
+        self.size += k
+
+    def finish(self) -> dict[str, np.ndarray]:
+        """The arrays of the rows written (shrunk in place: no copy)."""
+        for name, arr in self.arrays.items():
+            arr.resize((self.size,) + arr.shape[1:], refcheck=False)
+        return self.arrays
+
+
+def _measure_block(sensor, o, b, frame, t, normals, limits, out: _Outputs, fid, row, ray) -> int:
+    """Measurement geometry of exact hits (components first); writes the measurable ones to ``out``.
+
+    ``frame`` is (9, k): the rows of each hit's viewpoint frame, axis ``j`` in rows ``j, j + 3, j + 6``.
+    Returns how many were measurable.
+    """
+    pts = o + t * b
+    flip = _dot3(normals, b) > 0
+    normals[:, flip] *= -1.0
+    axes = tuple((frame[j], frame[j + 3], frame[j + 6]) for j in range(3))
     xp = math_namespace("numpy")
     with np.errstate(divide="ignore", invalid="ignore"):
-        geo = ray_geometry(tuple(o.T), tuple(tuple(rot[:, :, j].T) for j in range(3)), tuple(pts.T), tuple(normals.T), xp)
+        geo = ray_geometry(tuple(o), axes, tuple(pts), tuple(normals), xp)
         alpha, beta, _ = incidence_angles_deg(geo, xp)
         vd, va, vb = variance_terms(sensor, geo.d, alpha, beta, xp)
-    var = vd + va + vb
     keep = (
-        np.all(np.isfinite(normals), axis=1) & (geo.nu_rho > 0)
+        np.isfinite(normals).all(axis=0) & (geo.nu_rho > 0)
         & (geo.d >= sensor.standoff_min_mm) & (geo.d <= sensor.standoff_max_mm)
-        & (np.abs(alpha) <= limit_a) & (np.abs(beta) <= limit_b)
+        & (np.abs(alpha) <= limits[0]) & (np.abs(beta) <= limits[1])
     )
-    return {
-        "keep": keep, "exact": pts[keep], "normal": normals[keep], "beam": b[keep], "centre": o[keep],
-        "sigma": np.sqrt(var[keep]), "d": geo.d[keep], "alpha": alpha[keep], "beta": beta[keep],
-        "face": fid[keep], "row": row[keep], "ray": (ray % n_rays)[keep],
-    }
+    sel = np.flatnonzero(keep)
+    out.add(exact=pts[:, sel], normal=normals[:, sel], sigma=np.sqrt((vd + va + vb)[sel]), d=geo.d[sel],
+            alpha=alpha[sel], beta=beta[sel], face=fid[sel], row=row[sel], ray=ray[sel])
+    return sel.size
 
 
 def _plan_arrays(plan) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -216,6 +216,17 @@ class NurbsSurface:
         return np.ascontiguousarray(self.homogeneous.reshape(-1, 4).T)
 
     @cached_property
+    def _tangent_columns(self) -> np.ndarray:
+        """Control columns of :func:`scanplan.geometry.tangents.surface_tangents`.
+
+        ``P`` (3, n_u n_v) when every weight is the same (a polynomial surface),
+        else ``Pw`` (4, n_u n_v), flattened like :attr:`_pw_columns`.
+        """
+        if np.all(self.weights == self.weights.flat[0]):
+            return np.ascontiguousarray(self.control_points.reshape(-1, 3).T)
+        return self._pw_columns
+
+    @cached_property
     def _limits(self) -> tuple[tuple[int, int, float, float], tuple[int, int, float, float]]:
         """:func:`_span_limits` of the u and of the v knot vector."""
         return _span_limits(self.knots_u, self.degree_u), _span_limits(self.knots_v, self.degree_v)

@@ -18,7 +18,7 @@ import numpy as np
 
 from scanplan.errors import MissingDependency
 
-__all__ = ["intersector", "first_hits", "barycentric_uv"]
+__all__ = ["intersector", "first_hits", "barycentric_uv", "embree_origins", "embree_directions", "first_triangles"]
 
 
 def intersector(part_mesh: Any):
@@ -43,6 +43,78 @@ def intersector(part_mesh: Any):
     except ImportError:
         raise MissingDependency("embreex", "all", "Casting laser rays against the part") from None
     return RayMeshIntersector(part_mesh.mesh)
+
+
+def embree_origins(caster: Any, origins: np.ndarray) -> np.ndarray:
+    """Ray origins as :func:`first_triangles` takes them: float32, in the Embree scene's frame.
+
+    The conversion ``intersects_first`` makes on every call (rounding to
+    float32, then trimesh's shift and scale of the scene), done once, so that
+    origins shared by many rays are converted once and repeated as float32.
+
+    Parameters
+    ----------
+    caster : RayMeshIntersector
+        From :func:`intersector`.
+    origins : (n, 3) float, mm
+
+    Returns
+    -------
+    (n, 3) float32
+    """
+    o32 = np.asarray(origins, dtype=np.float32)
+    wrap = _scene_of(caster)
+    if wrap is None:
+        return o32
+    return ((o32.astype(np.float64) - wrap.origin) * wrap.scale).astype(np.float32)
+
+
+def embree_directions(directions: np.ndarray) -> np.ndarray:
+    """Ray directions as :func:`first_triangles` takes them: unit float32, as ``intersects_first`` makes them.
+
+    Parameters
+    ----------
+    directions : (n, 3) float
+
+    Returns
+    -------
+    (n, 3) float32
+    """
+    from trimesh import util
+
+    return np.asarray(util.unitize(np.asarray(directions, dtype=np.float32)), dtype=np.float32)
+
+
+def first_triangles(caster: Any, origins32: np.ndarray, directions32: np.ndarray) -> np.ndarray:
+    """The first triangle each ray hits, or -1: ``caster.intersects_first`` on converted rays.
+
+    Parameters
+    ----------
+    caster : RayMeshIntersector
+    origins32 : (n, 3) float32
+        From :func:`embree_origins`.
+    directions32 : (n, 3) float32
+        From :func:`embree_directions`.
+
+    Returns
+    -------
+    (n,) int
+        The same triangles as ``caster.intersects_first`` on the rays before conversion.
+    """
+    wrap = _scene_of(caster)
+    if wrap is None:  # not trimesh's Embree wrapper: its own call, on the float32 rays
+        return np.asarray(caster.intersects_first(origins32, directions32))
+    return wrap.scene.run(np.ascontiguousarray(origins32), np.ascontiguousarray(directions32))
+
+
+def _scene_of(caster: Any):
+    """trimesh's Embree scene wrapper (``origin``, ``scale``, ``scene.run``) behind an intersector, or None."""
+    try:
+        wrap = caster._scene
+        wrap.origin, wrap.scale, wrap.scene.run  # noqa: B018 - the attributes first_triangles relies on
+    except AttributeError:
+        return None
+    return wrap
 
 
 def first_hits(caster: Any, part_mesh: Any, origins: np.ndarray, directions: np.ndarray):
