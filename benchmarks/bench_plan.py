@@ -21,21 +21,30 @@ from _results import write_section
 from scanplan import load_part
 from scanplan.errors import PlanningError
 from scanplan.planning.baseline import naive_plan
+from scanplan.planning.floor import accuracy_floor
 from scanplan.planning.options import PlanOptions
 from scanplan.planning.part import part_scene, plan_part
 from scanplan.planning.predict import predict_faces, viewpoints_from_plan
 from scanplan.sensor import load_sensor
+from scanplan.visibility.scene import Scene
 
-PARTS = Path(__file__).resolve().parents[1] / "data" / "parts"
+ROOT = Path(__file__).resolve().parents[1]
+PARTS = ROOT / "data" / "parts"
 DEFAULT = ["freeform_hood.igs", "pocket_rib.igs", "bracket.iges", "impeller.igs", "example_45_faces.iges",
-           "BoredCube.igs", "cube_cylinder.igs", "sunglasses_lens.igs", "hammer.iges", "twoCars.igs"]
-FREEFORM = {"freeform_hood.igs", "bracket.iges", "impeller.igs"}
+           "BoredCube.igs", "cube_cylinder.igs", "sunglasses_lens.igs", "aube_pleine.iges", "hammer.iges", "twoCars.igs"]
+# The turbine blade is not bundled (its licence is GPL-2.0): read from the shared data when it is there.
+EXTERNAL = {"aube_pleine.iges": ROOT.parent / "shared" / "data" / "iges" / "catia-aoc-xchange" / "aube_pleine.iges"}
+FREEFORM = {"freeform_hood.igs", "bracket.iges", "impeller.igs", "aube_pleine.iges"}
+RATIO_GOAL = 0.6
 
 
 def one(name: str, sensor) -> dict:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        part = load_part(PARTS / name)
+        path = EXTERNAL.get(name, PARTS / name)
+        if not path.exists():
+            return {"part": name, "refused": f"{path} not found"}
+        part = load_part(path)
     options = PlanOptions()
     t0 = time.perf_counter()
     try:
@@ -57,6 +66,13 @@ def one(name: str, sensor) -> dict:
     both = np.isfinite(v_ours) & np.isfinite(v_naive)
     s_ours = float(np.average(np.sqrt(v_ours[both]), weights=w_all[both])) if both.any() else float("nan")
     s_naive = float(np.average(np.sqrt(v_naive[both]), weights=w_all[both])) if both.any() else float("nan")
+    # the accuracy floor on the same cells: the least sigma any free sight line gives each
+    points = np.concatenate([r.bitmap.points for r in ours])
+    normals = np.concatenate([r.bitmap.normals for r in ours])
+    floor_scene = scene if scene is not None else Scene.from_part(oriented)
+    floor = accuracy_floor(floor_scene, sensor, points[both], normals[both])
+    reach = floor.reachable
+    s_floor = float(np.average(floor.sigma_mm[reach], weights=w_all[both][reach])) if reach.any() else float("nan")
     return {
         "part": name,
         "faces": len(faces),
@@ -68,11 +84,23 @@ def one(name: str, sensor) -> dict:
         "sigma_um": 1000 * s_ours,
         "sigma_naive_um": 1000 * s_naive,
         "ratio": s_ours / s_naive,
+        "sigma_floor_um": 1000 * s_floor,
+        "least_ratio": s_floor / s_naive,
         "predicted_share": plan.summary["share_meeting_spec"],
         "naive_viewpoints": len(base.viewpoints),
         "turned": len(turned),
         "occluded": float(sum(u.area_mm2 for u in plan.uncovered if u.reason == "occluded") / part.area_mm2),
     }
+
+
+def goals(r: dict) -> str:
+    """Issue 4's goals: never worse than naive with at least its coverage; <= 0.6 on inclined or freeform parts."""
+    text = "met" if r["ratio"] <= 1 and r["coverage"] >= r["coverage_naive"] else "not met"
+    if r["part"] in FREEFORM:
+        text += f"; ratio <= {RATIO_GOAL}: " + ("met" if r["ratio"] <= RATIO_GOAL else "not met")
+        if r["least_ratio"] > RATIO_GOAL:
+            text += " (out of reach: least ratio above it)"
+    return text
 
 
 def main() -> None:
@@ -86,16 +114,17 @@ def main() -> None:
         rows.append(r)
         print(r, flush=True)
     head = ("| part | faces (turned) | planning time (s) | viewpoints | trajectories | occluded | coverage | naive coverage "
-            "| mean sigma (um) | naive mean sigma (um) | ratio |\n|---|---|---|---|---|---|---|---|---|---|---|")
+            "| mean sigma (um) | naive mean sigma (um) | ratio | floor sigma (um) | least ratio | goals |\n"
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     lines = [head]
     for r in rows:
         if "refused" in r:
-            lines.append(f"| {r['part']} | refused: {r['refused']} | | | | | | | | | |")
+            lines.append(f"| {r['part']} | refused: {r['refused']} |" + " |" * 12)
             continue
         lines.append(
             f"| {r['part']} | {r['faces']} ({r['turned']}) | {r['time_s']:.1f} | {r['viewpoints']} | {r['trajectories']} | "
             f"{100 * r['occluded']:.2f} % | {100 * r['coverage']:.2f} % | {100 * r['coverage_naive']:.2f} % | {r['sigma_um']:.3f} | "
-            f"{r['sigma_naive_um']:.3f} | {r['ratio']:.3f} |"
+            f"{r['sigma_naive_um']:.3f} | {r['ratio']:.3f} | {r['sigma_floor_um']:.3f} | {r['least_ratio']:.3f} | {goals(r)} |"
         )
     table = "\n".join(lines)
     print(table)
@@ -108,7 +137,12 @@ def main() -> None:
         "both plans measure. The naive plan: axis-aligned boresights, stand-off 205 mm from the bounding box, "
         "raster passes with 10 % overlap. On faces square to an axis the model's floor "
         "(Var(d = 185) + Var(alpha = 0) + Var(beta = 0), sigma 3.24 um) leaves little to gain: the naive plan "
-        "is then within a few percent of the optimum."
+        "is then within a few percent of the optimum. Floor sigma: the accuracy floor on the same cells "
+        "(scanplan.planning.floor, formulations/accuracy_floor.md): the least modelled sigma any sight line free of "
+        "the part's scene gives each cell, whatever the pose (head collisions and one pose per laser line left out, "
+        "so no plan does better), area-weighted. Least ratio: floor sigma over the naive plan's mean sigma, the "
+        "smallest ratio any plan could show on these cells. The turbine blade (aube_pleine.iges, GPL-2.0, not "
+        "bundled) is read from shared/data/iges."
     )
     write_section("bench_plan", table, notes)
 
