@@ -119,14 +119,32 @@ def _newton_project(evaluate, pts, x, lo, hi, tol, max_iter, size):
     is backtracked until it satisfies the Armijo condition.  Stops on the zero-cosine
     test (|F'.r| <= tol |F'| |r|), on a coincident point (|r| <= tol size), on a
     Newton step shorter than ``tol size`` in model space, or when no step decreases.
+
+    The full step of the line search is tried with the derivatives, which the next
+    iteration then takes over where that step is accepted (one evaluation per
+    iteration instead of two).
     """
     x = np.clip(x, lo, hi)
     todo = np.arange(x.shape[0])
+    # derivatives at x of the rows whose last accepted step was a full one
+    buf_val = buf_jac = buf_hes = None
+    known = np.zeros(x.shape[0], dtype=bool)
     for _ in range(max_iter):
         if todo.size == 0:
             break
         xi, target, low, high = x[todo], pts[todo], lo[todo], hi[todo]
-        val, jac, hes = evaluate(xi, 2)
+        if buf_val is None:
+            val, jac, hes = evaluate(xi, 2)
+            buf_val = np.empty((x.shape[0],) + val.shape[1:])
+            buf_jac = np.empty((x.shape[0],) + jac.shape[1:])
+            buf_hes = np.empty((x.shape[0],) + hes.shape[1:])
+        else:
+            need = ~known[todo]
+            if need.any():
+                rows_need = todo[need]
+                buf_val[rows_need], buf_jac[rows_need], buf_hes[rows_need] = evaluate(xi[need], 2)
+            val, jac, hes = buf_val[todo], buf_jac[todo], buf_hes[todo]
+        known[todo] = False
         r = val - target
         g = np.einsum("mid,md->mi", jac, r)
         gauss = np.einsum("mid,mjd->mij", jac, jac)
@@ -145,14 +163,22 @@ def _newton_project(evaluate, pts, x, lo, hi, tol, max_iter, size):
         new = xi.copy()
         rows = np.flatnonzero(~done)
         alpha = 1.0
-        for _halving in range(30):
+        for halving in range(30):
             if rows.size == 0:
                 break
             cand = np.clip(xi[rows] + alpha * step[rows], low[rows], high[rows])
-            fc = 0.5 * np.sum((evaluate(cand, 0) - target[rows]) ** 2, axis=1)
+            if halving == 0:
+                c_val, c_jac, c_hes = evaluate(cand, 2)
+            else:
+                c_val = evaluate(cand, 0)
+            fc = 0.5 * np.sum((c_val - target[rows]) ** 2, axis=1)
             decrease = np.minimum(np.sum(g[rows] * (cand - xi[rows]), axis=1), 0.0)
             ok = fc <= f0[rows] + 1e-4 * decrease + slack[rows]
             new[rows[ok]] = cand[ok]
+            if halving == 0:
+                kept = todo[rows[ok]]
+                buf_val[kept], buf_jac[kept], buf_hes[kept] = c_val[ok], c_jac[ok], c_hes[ok]
+                known[kept] = True
             rows = rows[~ok]
             alpha *= 0.5
         done[rows] = True  # no decrease along the Newton direction
@@ -197,20 +223,25 @@ def _project_cells(evaluate, pts, seeds, edges, tol, max_iter, size):
         for a, e in enumerate(edges):
             if e.size == 2:
                 continue
-            val, jac, _ = evaluate(xa, 2)
-            g = np.einsum("md,md->m", jac[:, a], val - pts[active])
             c = cell[active, a]
-            down = (xa[:, a] <= low[:, a]) & (c > 0) & (g > 0)
-            up = (xa[:, a] >= high[:, a]) & (c < e.size - 2) & (g < 0)
-            other = xa.copy()
-            other[down, a] = np.nextafter(e[c[down]], -np.inf)
-            other[up, a] = e[c[up] + 1]
+            # only points held on an inner cell bound can cross: the others need no slopes
+            on = np.flatnonzero(((xa[:, a] <= low[:, a]) & (c > 0)) | ((xa[:, a] >= high[:, a]) & (c < e.size - 2)))
+            if on.size == 0:
+                continue
+            xo, co, target = xa[on], c[on], pts[active[on]]
+            val, jac, _ = evaluate(xo, 2)
+            g = np.einsum("md,md->m", jac[:, a], val - target)
+            down = (xo[:, a] <= low[on, a]) & (co > 0) & (g > 0)
+            up = (xo[:, a] >= high[on, a]) & (co < e.size - 2) & (g < 0)
+            other = xo.copy()
+            other[down, a] = np.nextafter(e[co[down]], -np.inf)
+            other[up, a] = e[co[up] + 1]
             val_o, jac_o, _ = evaluate(other, 2)
-            g_o = np.einsum("md,md->m", jac_o[:, a], val_o - pts[active])
+            g_o = np.einsum("md,md->m", jac_o[:, a], val_o - target)
             go = (down & (g_o > 0)) | (up & (g_o < 0))
-            cell[active[go], a] += np.where(up[go], 1, -1)
-            x[active[go], a] = other[go, a]
-            moves |= go
+            cell[active[on[go]], a] += np.where(up[go], 1, -1)
+            x[active[on[go]], a] = other[go, a]
+            moves[on[go]] = True
         active = active[moves]
         if active.size == 0:
             break
@@ -248,6 +279,67 @@ def _even_lines(params: np.ndarray, chords: np.ndarray, count: int) -> np.ndarra
     return np.append(start + offset * width, params[-1])
 
 
+def _affine_patch(surface: NurbsSurface) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(c, A)`` with ``S(u, v) = c + A (u, v)`` where the surface is a flat parallelogram, else None.
+
+    A degree (1, 1) surface with 2 x 2 control points and equal weights is the
+    bilinear patch ``P00 (1 - s)(1 - t) + P10 s (1 - t) + P01 (1 - s) t + P11 s t``
+    (``s``, ``t`` the parameters scaled to [0, 1] over the domain); it is affine
+    when its twist ``P11 - P10 - P01 + P00`` vanishes (below 1e-13 of the net's
+    size, where it moves no point by more than that).  ``A`` is (3, 2), mm per
+    parameter unit.
+    """
+    if surface.degree_u != 1 or surface.degree_v != 1 or surface.weights.shape != (2, 2):
+        return None
+    w = surface.weights
+    if w.max() - w.min() > 1e-15 * w.max():
+        return None
+    p = surface.control_points
+    size = float(np.sqrt(np.sum((p.reshape(-1, 3).max(axis=0) - p.reshape(-1, 3).min(axis=0)) ** 2)))
+    twist = p[1, 1] - p[1, 0] - p[0, 1] + p[0, 0]
+    if not size > 0 or np.sqrt(twist @ twist) > 1e-13 * size:
+        return None
+    u0, u1, v0, v1 = surface.domain
+    a = np.column_stack([(p[1, 0] - p[0, 0]) / (u1 - u0), (p[0, 1] - p[0, 0]) / (v1 - v0)])
+    area = np.cross(a[:, 0], a[:, 1])
+    if np.sqrt(area @ area) <= 1e-9 * np.sqrt(np.sum(a[:, 0] ** 2) * np.sum(a[:, 1] ** 2)):
+        return None  # a collapsed patch: left to the Newton iteration
+    return p[0, 0] - a[:, 0] * u0 - a[:, 1] * v0, a
+
+
+def _closest_on_affine(c: np.ndarray, a: np.ndarray, pts: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Exact minimizers of ``|c + A x - P|^2`` over the box ``lo <= x <= hi``, (m, 2).
+
+    The objective is a strictly convex quadratic: its minimizer is the solution of
+    the normal equations ``A^T A x = A^T (P - c)`` where that lies in the box, and
+    otherwise the best of the four edges' minimizers (each a clamped
+    one-dimensional least-squares solution).
+    """
+    d = pts - c
+    gram = a.T @ a
+    rhs = d @ a  # (m, 2)
+    x = np.linalg.solve(gram, rhs.T).T
+    inside = np.all((x >= lo) & (x <= hi), axis=1)
+    if inside.all():
+        return x
+    out = x.copy()
+    rows = np.flatnonzero(~inside)
+    best = np.full(rows.size, np.inf)
+    for axis in (0, 1):
+        other = 1 - axis
+        for fixed in (lo[axis], hi[axis]):
+            cand = np.empty((rows.size, 2))
+            cand[:, axis] = fixed
+            rest = d[rows] - a[:, axis] * fixed
+            cand[:, other] = np.clip(rest @ a[:, other] / gram[other, other], lo[other], hi[other])
+            res = c + cand @ a.T - pts[rows]
+            f = np.einsum("ij,ij->i", res, res)
+            better = f < best
+            out[rows[better]] = cand[better]
+            best = np.where(better, f, best)
+    return out
+
+
 def closest_point_on_surface(
     surface: NurbsSurface,
     points: np.ndarray,
@@ -264,7 +356,9 @@ def closest_point_on_surface(
     robust far from the solution by Gauss-Newton steps where the Hessian is not
     positive definite, Armijo backtracking and projection onto the box.  Creases
     (C0 knot lines) split the box into cells that are crossed explicitly, so a
-    closest point on a crease is found exactly.
+    closest point on a crease is found exactly.  A flat parallelogram (degree 1 x 1,
+    2 x 2 equal-weight control points, no twist) has its exact minimizer in closed
+    form instead (:func:`_closest_on_affine`).
 
     Parameters
     ----------
@@ -301,7 +395,12 @@ def closest_point_on_surface(
                 f"closest_point_on_surface: expected finite uv0 of shape {(m, 2)}, got {seeds.shape}"
             )
         k = 1
-    else:
+    affine = _affine_patch(surface)
+    if affine is not None:  # a flat parallelogram: the exact minimizer in closed form, whatever the seeds
+        uv = _closest_on_affine(*affine, pts, lo, hi)
+        xyz = _surface_ders(surface, uv[:, 0], uv[:, 1], 0)[:, 0, 0]
+        return uv, xyz, _norms(xyz - pts, 1)
+    if uv0 is None:
         from scipy.spatial import cKDTree
 
         n_u, n_v = surface.weights.shape

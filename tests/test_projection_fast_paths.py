@@ -1,0 +1,80 @@
+"""Closest points on flat parallelogram patches: the closed form against Newton and brute force."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from scanplan.geometry.nurbs import NurbsSurface, surface_points
+from scanplan.geometry.projection import _affine_patch, closest_point_on_surface
+
+
+def parallelogram(rng: np.random.Generator) -> NurbsSurface:
+    """A random flat degree (1, 1) patch over a random domain, 2 x 2 equal weights."""
+    p00 = rng.normal(scale=20.0, size=3)
+    a, b = rng.normal(scale=30.0, size=(2, 3))
+    ctrl = np.array([[p00, p00 + b], [p00 + a, p00 + a + b]])
+    u0, v0 = rng.uniform(-5, 5, 2)
+    u1, v1 = u0 + rng.uniform(0.5, 4), v0 + rng.uniform(0.5, 4)
+    return NurbsSurface(1, 1, [u0, u0, u1, u1], [v0, v0, v1, v1], ctrl, np.full((2, 2), rng.uniform(0.5, 2.0)))
+
+
+def elevated_in_u(s: NurbsSurface) -> NurbsSurface:
+    """The same surface and parametrization written with degree 2 in u (not a fast-path case)."""
+    p = s.control_points
+    ctrl = np.stack([p[0], 0.5 * (p[0] + p[1]), p[1]])
+    u0, u1 = s.domain[:2]
+    return NurbsSurface(2, 1, [u0, u0, u0, u1, u1, u1], s.knots_v, ctrl, np.full((3, 2), s.weights[0, 0]))
+
+
+def brute_force(s: NurbsSurface, pts: np.ndarray, box, n: int = 301) -> np.ndarray:
+    u = np.linspace(box[0], box[1], n)
+    v = np.linspace(box[2], box[3], n)
+    uu, vv = np.meshgrid(u, v, indexing="ij")
+    grid = surface_points(s, uu.ravel(), vv.ravel())
+    return np.sqrt(((pts[:, None, :] - grid[None]) ** 2).sum(-1)).min(axis=1)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_parallelogram_closed_form_matches_newton_and_brute_force(seed):
+    rng = np.random.default_rng(4100 + seed)
+    s = parallelogram(rng)
+    assert _affine_patch(s) is not None
+    u0, u1, v0, v1 = s.domain
+    # points on the patch, above and below it, and far outside its edges and corners
+    uv = np.c_[rng.uniform(u0 - 0.6 * (u1 - u0), u1 + 0.6 * (u1 - u0), 300),
+               rng.uniform(v0 - 0.6 * (v1 - v0), v1 + 0.6 * (v1 - v0), 300)]
+    ctrl = s.control_points
+    a = (ctrl[1, 0] - ctrl[0, 0]) / (u1 - u0)
+    b = (ctrl[0, 1] - ctrl[0, 0]) / (v1 - v0)
+    normal = np.cross(a, b) / np.linalg.norm(np.cross(a, b))
+    pts = ctrl[0, 0] + np.outer(uv[:, 0] - u0, a) + np.outer(uv[:, 1] - v0, b)
+    pts += normal * rng.uniform(-20, 20, (300, 1))
+    for box in (None, (u0 + 0.3 * (u1 - u0), u0 + 0.6 * (u1 - u0), v0 + 0.1 * (v1 - v0), v0 + 0.9 * (v1 - v0))):
+        got_uv, got_xyz, got_d = closest_point_on_surface(s, pts, bounds=box)
+        ref_uv, _, ref_d = closest_point_on_surface(elevated_in_u(s), pts, bounds=box)  # Newton
+        scale = max(u1 - u0, v1 - v0)
+        assert np.abs(got_uv - ref_uv).max() < 1e-8 * scale
+        assert np.abs(got_d - ref_d).max() < 1e-8 * np.linalg.norm(np.ptp(ctrl.reshape(-1, 3), axis=0))
+        brute = brute_force(s, pts, box or s.domain)
+        assert np.all(got_d <= brute + 1e-9)
+        np.testing.assert_allclose(got_xyz, surface_points(s, got_uv[:, 0], got_uv[:, 1]), atol=1e-12, rtol=0)
+        lo, hi = (np.array([box[0], box[2]]), np.array([box[1], box[3]])) if box else \
+            (np.array([u0, v0]), np.array([u1, v1]))
+        assert np.all((got_uv >= lo) & (got_uv <= hi))
+
+
+def test_twisted_or_rational_patches_take_the_newton_iteration():
+    rng = np.random.default_rng(17)
+    s = parallelogram(rng)
+    twisted_ctrl = s.control_points.copy()
+    twisted_ctrl[1, 1] += [0.0, 0.0, 3.0]
+    twisted = NurbsSurface(1, 1, s.knots_u, s.knots_v, twisted_ctrl, s.weights)
+    rational = NurbsSurface(1, 1, s.knots_u, s.knots_v, s.control_points, [[1.0, 2.0], [1.0, 1.0]])
+    for other in (twisted, rational):
+        assert _affine_patch(other) is None
+        u0, u1, v0, v1 = other.domain
+        pts = surface_points(other, rng.uniform(u0, u1, 50), rng.uniform(v0, v1, 50))
+        pts += rng.normal(scale=2.0, size=pts.shape)
+        _, _, dist = closest_point_on_surface(other, pts)
+        assert np.all(dist <= brute_force(other, pts, other.domain) + 1e-9)
