@@ -281,18 +281,26 @@ def ray_newton(
             du = np.einsum("ik,ik->k", r, _cross(sv, da)) * inv
             dv = np.einsum("ik,ik->k", su, rxd) * inv
             dt = -np.einsum("ik,ik->k", r, nrm) * inv
-            room_u = np.where(du > 0, (uhi - ua) / du, np.where(du < 0, (ulo - ua) / du, np.inf))
-            room_v = np.where(dv > 0, (vhi - va) / dv, np.where(dv < 0, (vlo - va) / dv, np.inf))
-        scale = np.clip(np.minimum(room_u, room_v), 0.0, 1.0)
         ok = np.isfinite(du) & np.isfinite(dv) & np.isfinite(dt)
         if not ok.all():  # singular system: stop that ray where it is
             bad = idx[~ok]
             u[bad], v[bad], t[bad] = ua[~ok], va[~ok], ta[~ok]
             idx, ua, va, ta, oa, da = idx[ok], ua[ok], va[ok], ta[ok], oa[:, ok], da[:, ok]
-            du, dv, dt, scale = du[ok], dv[ok], dt[ok], scale[ok]
-        ua = np.clip(ua + scale * du, ulo, uhi)
-        va = np.clip(va + scale * dv, vlo, vhi)
-        ta = ta + scale * dt
+            du, dv, dt = du[ok], dv[ok], dt[ok]
+        un, vn = ua + du, va + dv
+        out = np.flatnonzero((un < ulo) | (un > uhi) | (vn < vlo) | (vn > vhi))
+        if out.size:  # shorten those steps: largest s <= 1 with uv + s step inside
+            with np.errstate(divide="ignore", invalid="ignore"):
+                su_, sv_ = du[out], dv[out]
+                room_u = np.where(su_ > 0, (uhi - ua[out]) / su_, np.where(su_ < 0, (ulo - ua[out]) / su_, np.inf))
+                room_v = np.where(sv_ > 0, (vhi - va[out]) / sv_, np.where(sv_ < 0, (vlo - va[out]) / sv_, np.inf))
+            scale = np.clip(np.minimum(room_u, room_v), 0.0, 1.0)
+            un[out] = ua[out] + scale * su_
+            vn[out] = va[out] + scale * sv_
+            dt[out] *= scale
+        ua = np.clip(un, ulo, uhi, out=un)
+        va = np.clip(vn, vlo, vhi, out=vn)
+        ta = ta + dt
     if idx.size:
         u[idx], v[idx], t[idx] = ua, va, ta
     return u, v, t, done, tangents

@@ -261,6 +261,7 @@ class _Refiner:
         if missing:
             raise ScanplanError(f"simulate_scans: the mesh has faces {missing[:5]} that are not among the faces given")
         self.tri_data = _triangle_table(np.asarray(part_mesh.mesh.triangles, dtype=float), self.tri_uv)
+        self.tri_corner_uv = np.ascontiguousarray(self.tri_data[12:18])
         # (vertex, face) incidences with the vertex's parameters on that face, sorted by vertex
         vert = self.corners.ravel()
         face = np.repeat(self.tri_face, 3)
@@ -284,7 +285,7 @@ class _Refiner:
         t : (k,) float, mm
         u, v : (k,) float
         """
-        c = self.tri_data.take(tri, axis=0).T  # (_TRI_COLUMNS, k)
+        c = self.tri_data.take(tri, axis=1)  # (_TRI_ROWS, k)
         a, n = c[0:3], c[3:6]
         with np.errstate(divide="ignore", invalid="ignore"):
             t = _dot3(n, a - o) / _dot3(n, d)
@@ -299,13 +300,13 @@ class _Refiner:
 
     def _inside_triangle(self, tri: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Whether parameters lie in their seed triangle's uv corners (hence inside the trims)."""
-        c = self.tri_uv[tri]
-        e1, e2 = c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]
-        r0, r1 = u - c[:, 0, 0], v - c[:, 0, 1]
-        det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+        c = self.tri_corner_uv.take(tri, axis=1)  # u0, v0, u1, v1, u2, v2
+        e1u, e1v, e2u, e2v = c[2] - c[0], c[3] - c[1], c[4] - c[0], c[5] - c[1]
+        r0, r1 = u - c[0], v - c[1]
+        det = e1u * e2v - e1v * e2u
         with np.errstate(divide="ignore", invalid="ignore"):
-            a = (r0 * e2[:, 1] - r1 * e2[:, 0]) / det
-            b = (e1[:, 0] * r1 - e1[:, 1] * r0) / det
+            a = (r0 * e2v - r1 * e2u) / det
+            b = (e1u * r1 - e1v * r0) / det
         return (a >= 0) & (b >= 0) & (a + b <= 1)
 
     def refine(self, o: np.ndarray, d: np.ndarray, tri: np.ndarray, t_mesh: np.ndarray, u0: np.ndarray, v0: np.ndarray):
@@ -391,14 +392,14 @@ class _Refiner:
             )
 
 
-#: Columns of the per-triangle table of :func:`_triangle_table`.
-_TRI_COLUMNS = 18
+#: Rows of the per-triangle table of :func:`_triangle_table`.
+_TRI_ROWS = 18
 
 
 def _triangle_table(triangles: np.ndarray, tri_uv: np.ndarray) -> np.ndarray:
-    """Per-triangle constants of :meth:`_Refiner.mesh_hits`, (t, 18).
+    """Per-triangle constants of :meth:`_Refiner.mesh_hits`, (18, t), one triangle per column.
 
-    Columns: corner ``a`` (3), normal ``e1 x e2`` (3), ``g1 = (d11 e1 - d01 e2) / den``
+    Rows: corner ``a`` (3), normal ``e1 x e2`` (3), ``g1 = (d11 e1 - d01 e2) / den``
     and ``g2 = (d00 e2 - d01 e1) / den`` (3 each; ``d_ij`` the dot products of the
     edges ``e1 = b - a``, ``e2 = c - a`` and ``den = d00 d11 - d01^2``, so that
     ``(p - a) . g1`` and ``(p - a) . g2`` are the barycentric weights of ``b``
@@ -415,7 +416,7 @@ def _triangle_table(triangles: np.ndarray, tri_uv: np.ndarray) -> np.ndarray:
         g1 = (d11[:, None] * e1 - d01[:, None] * e2) / den
         g2 = (d00[:, None] * e2 - d01[:, None] * e1) / den
     table = np.concatenate([a, np.cross(e1, e2), g1, g2, tri_uv.reshape(-1, 6)], axis=1)
-    return np.ascontiguousarray(table)
+    return np.ascontiguousarray(table.T)
 
 
 def _dot3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -482,7 +483,9 @@ def simulate_scans(
     shift = np.concatenate(prof) if n_vp else np.zeros(0)
     centres = poses[jobs_vp, :3] + shift[:, None] * frames[jobs_vp, :, 0]
     centres32 = embree_origins(refiner.caster, centres)
-    frame_rows = np.ascontiguousarray(frames.reshape(n_vp, 9))  # t, s, b axes per row: frame[:, j] = axis j
+    frame_rows = np.ascontiguousarray(frames.reshape(n_vp, 9).T)  # (9, v): frame[i, j] in row 3 i + j
+    fan_rows = np.ascontiguousarray(fan.reshape(-1, 3).T)  # (3, v n_rays), ray k of viewpoint i in column i n_rays + k
+    centre_rows = np.ascontiguousarray(centres.T)
     out = _Outputs(jobs_vp.size * n_rays)
     per_chunk = max(1, opts.chunk_rays // n_rays)
     cast_time = 0.0
@@ -498,16 +501,14 @@ def simulate_scans(
         row = hit // n_rays + start  # profile of each hit
         ray = hit % n_rays
         vp = jobs_vp[row]
-        o = np.ascontiguousarray(centres[row].T)
-        d = np.ascontiguousarray(fan[vp, ray].T)
+        o = centre_rows.take(row, axis=1)
+        d = fan_rows.take(vp * n_rays + ray, axis=1)
         t_mesh, u0, v0 = refiner.mesh_hits(tri, o, d)
         fid, u, v, t, normals, ok = refiner.refine(o, d, tri, t_mesh, u0, v0)
         counts[0] += hit.size
         counts[1] += np.count_nonzero(~ok)
-        sel = np.flatnonzero(ok)
-        keep = _measure_block(sensor, o[:, sel], d[:, sel], frame_rows[vp[sel]].T, t[sel], normals[:, sel], limits, out,
-                              fid[sel], row[sel], ray[sel])
-        counts[2] += sel.size - keep
+        counts[2] += np.count_nonzero(ok) - _measure_block(sensor, o, d, frame_rows, vp, t, normals, ok, limits, out,
+                                                            fid, row, ray)
     data = out.finish()
     n = data["d"].size
     noise = rng.standard_normal(n) * data["sigma"] if opts.noise else np.zeros(n)
@@ -553,12 +554,19 @@ class _Outputs:
         return self.arrays
 
 
-def _measure_block(sensor, o, b, frame, t, normals, limits, out: _Outputs, fid, row, ray) -> int:
+def _measure_block(sensor, o, b, frame_rows, vp, t, normals, ok, limits, out: _Outputs, fid, row, ray) -> int:
     """Measurement geometry of exact hits (components first); writes the measurable ones to ``out``.
 
-    ``frame`` is (9, k): the rows of each hit's viewpoint frame, axis ``j`` in rows ``j, j + 3, j + 6``.
+    Only hits with ``ok`` and a range ``t`` within the depth of field (to a
+    margin of rounding: the range ``d`` of equation 3 is ``|t b|`` with ``b``
+    unit) are measured; ``frame_rows`` (9, v) holds each viewpoint's frame
+    ``R[i, j]`` in row ``3 i + j`` (axis ``j`` in rows ``j, j + 3, j + 6``).
     Returns how many were measurable.
     """
+    slack = 1e-9 * sensor.standoff_max_mm
+    sel = np.flatnonzero(ok & (t >= sensor.standoff_min_mm - slack) & (t <= sensor.standoff_max_mm + slack))
+    o, b, t, normals = o[:, sel], b[:, sel], t[sel], normals[:, sel]
+    frame = frame_rows.take(vp[sel], axis=1)
     pts = o + t * b
     flip = _dot3(normals, b) > 0
     normals[:, flip] *= -1.0
@@ -573,10 +581,11 @@ def _measure_block(sensor, o, b, frame, t, normals, limits, out: _Outputs, fid, 
         & (geo.d >= sensor.standoff_min_mm) & (geo.d <= sensor.standoff_max_mm)
         & (np.abs(alpha) <= limits[0]) & (np.abs(beta) <= limits[1])
     )
-    sel = np.flatnonzero(keep)
-    out.add(exact=pts[:, sel], normal=normals[:, sel], sigma=np.sqrt((vd + va + vb)[sel]), d=geo.d[sel],
-            alpha=alpha[sel], beta=beta[sel], face=fid[sel], row=row[sel], ray=ray[sel])
-    return sel.size
+    got = np.flatnonzero(keep)
+    rows = sel[got]
+    out.add(exact=pts[:, got], normal=normals[:, got], sigma=np.sqrt((vd + va + vb)[got]), d=geo.d[got],
+            alpha=alpha[got], beta=beta[got], face=fid[rows], row=row[rows], ray=ray[rows])
+    return got.size
 
 
 def _plan_arrays(plan) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
