@@ -309,12 +309,14 @@ class _Refiner:
             b = (e1u * r1 - e1v * r0) / det
         return (a >= 0) & (b >= 0) & (a + b <= 1)
 
-    def refine(self, o: np.ndarray, d: np.ndarray, tri: np.ndarray, t_mesh: np.ndarray, u0: np.ndarray, v0: np.ndarray):
+    def refine(self, o: np.ndarray, d: np.ndarray, tri: np.ndarray, fid: np.ndarray, t_mesh: np.ndarray,
+               u0: np.ndarray, v0: np.ndarray):
         """Exact hits of the rays ``o + t d`` (3, k) first met on triangles ``tri``.
 
-        Each face's hits are refined together (:func:`scanplan.accuracy.ray_newton`);
-        those that leave their face's trims are tried on the faces at the hit
-        triangle's corners.
+        The hits come grouped by face (``fid = tri_face[tri]``, non-decreasing);
+        each face's hits are refined together, on views of the arrays
+        (:func:`scanplan.accuracy.ray_newton`); those that leave their face's
+        trims are tried on the faces at the hit triangle's corners.
 
         Returns
         -------
@@ -330,24 +332,23 @@ class _Refiner:
         from scanplan.geometry.tangents import normals_from_tangents
 
         k = tri.size
-        fid = self.tri_face[tri]
+        fid = fid.copy()
         u, v, t = u0.copy(), v0.copy(), t_mesh.copy()
         normals = np.full((3, k), np.nan)
         ok = np.zeros(k, dtype=bool)
-        order = np.argsort(fid, kind="stable")
-        cuts = np.flatnonzero(np.diff(fid[order])) + 1
-        for sel in np.split(order, cuts) if k else []:
-            face = self.faces[int(fid[sel[0]])]
-            u_r, v_r, t_r, conv, tan = ray_newton(face.surface, o[:, sel], d[:, sel], t_mesh[sel], u0[sel], v0[sel])
+        bounds = np.r_[0, np.flatnonzero(np.diff(fid)) + 1, k] if k else np.zeros(1, dtype=np.int64)
+        for lo, hi in zip(bounds[:-1].tolist(), bounds[1:].tolist()):
+            face = self.faces[int(fid[lo])]
+            u_r, v_r, t_r, conv, tan = ray_newton(face.surface, o[:, lo:hi], d[:, lo:hi], t_mesh[lo:hi], u0[lo:hi], v0[lo:hi])
             good = conv & (t_r > 0)
-            inside = good & self._inside_triangle(tri[sel], u_r, v_r)
+            inside = good & self._inside_triangle(tri[lo:hi], u_r, v_r)
             check = np.flatnonzero(good & ~inside)
             if check.size:
                 inside[check] = face.domain.contains(np.column_stack([u_r[check], v_r[check]]))
-            u[sel], v[sel], t[sel], ok[sel] = u_r, v_r, t_r, inside
+            u[lo:hi], v[lo:hi], t[lo:hi], ok[lo:hi] = u_r, v_r, t_r, inside
             mine = np.flatnonzero(inside)
             if mine.size:
-                normals[:, sel[mine]] = normals_from_tangents(
+                normals[:, lo + mine] = normals_from_tangents(
                     face.surface, u_r[mine], v_r[mine], tan[0][:, mine], tan[1][:, mine]
                 )
         bad = np.flatnonzero(~ok)
@@ -497,6 +498,9 @@ def simulate_scans(
         tri = first_triangles(refiner.caster, o32, fan32[jv].reshape(-1, 3))
         cast_time += time.perf_counter() - tic
         hit = np.flatnonzero(tri >= 0)
+        fid = refiner.tri_face[tri[hit]]
+        by_face = np.argsort(fid, kind="stable")  # hits grouped by face, in ray order within each
+        hit, fid = hit[by_face], fid[by_face]
         tri = tri[hit].astype(np.int64)
         row = hit // n_rays + start  # profile of each hit
         ray = hit % n_rays
@@ -504,11 +508,11 @@ def simulate_scans(
         o = centre_rows.take(row, axis=1)
         d = fan_rows.take(vp * n_rays + ray, axis=1)
         t_mesh, u0, v0 = refiner.mesh_hits(tri, o, d)
-        fid, u, v, t, normals, ok = refiner.refine(o, d, tri, t_mesh, u0, v0)
+        fid, u, v, t, normals, ok = refiner.refine(o, d, tri, fid, t_mesh, u0, v0)
         counts[0] += hit.size
         counts[1] += np.count_nonzero(~ok)
         counts[2] += np.count_nonzero(ok) - _measure_block(sensor, o, d, frame_rows, vp, t, normals, ok, limits, out,
-                                                            fid, row, ray)
+                                                            fid, row, ray, hit, o32.shape[0])
     data = out.finish()
     n = data["d"].size
     noise = rng.standard_normal(n) * data["sigma"] if opts.noise else np.zeros(n)
@@ -554,8 +558,12 @@ class _Outputs:
         return self.arrays
 
 
-def _measure_block(sensor, o, b, frame_rows, vp, t, normals, ok, limits, out: _Outputs, fid, row, ray) -> int:
+def _measure_block(sensor, o, b, frame_rows, vp, t, normals, ok, limits, out: _Outputs, fid, row, ray, hit,
+                   n_cast) -> int:
     """Measurement geometry of exact hits (components first); writes the measurable ones to ``out``.
+
+    The hits may come in any order; they are written in the order of ``hit``,
+    their index among the ``n_cast`` rays of the block.
 
     Only hits with ``ok`` and a range ``t`` within the depth of field (to a
     margin of rounding: the range ``d`` of equation 3 is ``|t b|`` with ``b``
@@ -582,6 +590,9 @@ def _measure_block(sensor, o, b, frame_rows, vp, t, normals, ok, limits, out: _O
         & (np.abs(alpha) <= limits[0]) & (np.abs(beta) <= limits[1])
     )
     got = np.flatnonzero(keep)
+    slot = np.full(n_cast, -1, dtype=np.int64)
+    slot[hit[sel[got]]] = np.arange(got.size)
+    got = got[slot[slot >= 0]]  # in ray order
     rows = sel[got]
     out.add(exact=pts[:, got], normal=normals[:, got], sigma=np.sqrt((vd + va + vb)[got]), d=geo.d[got],
             alpha=alpha[got], beta=beta[got], face=fid[rows], row=row[rows], ray=ray[rows])
