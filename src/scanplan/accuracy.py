@@ -256,7 +256,9 @@ def ray_newton(
         if idx.size == 0:
             break
         ders = surface_tangents(surface, ua, va)
-        r = ders[0] - oa - ta * da  # residual (3, k)
+        r = ders[0]  # the residual S - (o + t d), in place of the points: (3, k)
+        r -= oa
+        r -= ta * da
         small = np.einsum("ik,ik->k", r, r) < tol2
         n_small = int(np.count_nonzero(small))
         if n_small:
@@ -273,15 +275,17 @@ def ray_newton(
         if _ == max_iter:
             break
         su, sv = ders[1], ders[2]
-        # Cramer's rule on [S_u, S_v, -d] x = -r
-        nrm = _cross(su, sv)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inv = -1.0 / np.einsum("ik,ik->k", nrm, da)  # 1 / det
-            rxd = _cross(r, da)
-            du = np.einsum("ik,ik->k", r, _cross(sv, da)) * inv
-            dv = np.einsum("ik,ik->k", su, rxd) * inv
-            dt = -np.einsum("ik,ik->k", r, nrm) * inv
-        ok = np.isfinite(du) & np.isfinite(dv) & np.isfinite(dt)
+        # Cramer's rule on [S_u, S_v, -d] x = -r: det = -(S_u x S_v) . d, and
+        # du det = [r, S_v, d], dv det = [S_u, r, d], dt det = -(S_u x S_v) . r
+        n0 = su[1] * sv[2] - su[2] * sv[1]
+        n1 = su[2] * sv[0] - su[0] * sv[2]
+        n2 = su[0] * sv[1] - su[1] * sv[0]
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            inv = -1.0 / (n0 * da[0] + n1 * da[1] + n2 * da[2])  # 1 / det
+            du = _triple(r, sv, da) * inv
+            dv = _triple(su, r, da) * inv
+            dt = -(n0 * r[0] + n1 * r[1] + n2 * r[2]) * inv
+            ok = np.isfinite(du + dv + dt)
         if not ok.all():  # singular system: stop that ray where it is
             bad = idx[~ok]
             u[bad], v[bad], t[bad] = ua[~ok], va[~ok], ta[~ok]
@@ -306,9 +310,9 @@ def ray_newton(
     return u, v, t, done, tangents
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Cross products of (3, k) columns."""
-    return np.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+def _triple(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Determinants ``[a, b, c] = a . (b x c)`` of (3, k) columns."""
+    return a[0] * (b[1] * c[2] - b[2] * c[1]) + a[1] * (b[2] * c[0] - b[0] * c[2]) + a[2] * (b[0] * c[1] - b[1] * c[0])
 
 
 def measure_line(
