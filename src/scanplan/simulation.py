@@ -32,7 +32,7 @@ import struct
 import time
 import zlib
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -139,6 +139,14 @@ class ScanSimulation:
         Wall time of the simulation (casting, refinement, noise).
     cast_seconds : float
         Of which in Embree's first-hit queries.
+    stage_seconds : dict of str to float
+        The wall time by stage: ``setup`` (triangle tables, fans, profile
+        centres), ``rays`` (Embree's float32 rays), ``embree`` (the first-hit
+        queries, ``cast_seconds``), ``mesh`` (hits grouped by face, located on
+        their triangles in float64, seed parameters), ``refine`` (Newton on the
+        exact surfaces, trims, neighbouring faces, normals), ``measure``
+        (equations 3 to 8, depth of field and incidence limits) and ``output``
+        (noise and the cloud).
     """
 
     cloud: PointCloud
@@ -160,6 +168,7 @@ class ScanSimulation:
     rays_rejected: int
     seconds: float
     cast_seconds: float
+    stage_seconds: dict = field(default_factory=dict)
 
     @property
     def points_per_second(self) -> float:
@@ -472,6 +481,7 @@ def simulate_scans(
     limits = (opts.max_incidence_deg or sensor.alpha_max_deg, opts.max_incidence_deg or sensor.beta_max_deg)
     rng = np.random.default_rng(seed)
     clock = time.perf_counter()
+    stages = dict.fromkeys(("setup", "rays", "embree", "mesh", "refine", "measure", "output"), 0.0)
     refiner = _Refiner(part_mesh, faces)
 
     frames = viewpoint_frames(poses) if n_vp else np.zeros((0, 3, 3))
@@ -489,14 +499,16 @@ def simulate_scans(
     centre_rows = np.ascontiguousarray(centres.T)
     out = _Outputs(jobs_vp.size * n_rays)
     per_chunk = max(1, opts.chunk_rays // n_rays)
-    cast_time = 0.0
     counts = np.zeros(3, dtype=np.int64)
+    tic = time.perf_counter()
+    stages["setup"] = tic - clock
     for start in range(0, jobs_vp.size, per_chunk):
         jv = jobs_vp[start:start + per_chunk]
         o32 = np.repeat(centres32[start:start + per_chunk], n_rays, axis=0)
-        tic = time.perf_counter()
-        tri = first_triangles(refiner.caster, o32, fan32[jv].reshape(-1, 3))
-        cast_time += time.perf_counter() - tic
+        d32 = fan32[jv].reshape(-1, 3)
+        tic = _lap(stages, "rays", tic)
+        tri = first_triangles(refiner.caster, o32, d32)
+        tic = _lap(stages, "embree", tic)
         hit = np.flatnonzero(tri >= 0)
         fid = refiner.tri_face[tri[hit]]
         by_face = np.argsort(fid, kind="stable")  # hits grouped by face, in ray order within each
@@ -508,11 +520,14 @@ def simulate_scans(
         o = centre_rows.take(row, axis=1)
         d = fan_rows.take(vp * n_rays + ray, axis=1)
         t_mesh, u0, v0 = refiner.mesh_hits(tri, o, d)
+        tic = _lap(stages, "mesh", tic)
         fid, u, v, t, normals, ok = refiner.refine(o, d, tri, fid, t_mesh, u0, v0)
+        tic = _lap(stages, "refine", tic)
         counts[0] += hit.size
         counts[1] += np.count_nonzero(~ok)
         counts[2] += np.count_nonzero(ok) - _measure_block(sensor, o, d, frame_rows, vp, t, normals, ok, limits, out,
                                                             fid, row, ray, hit, o32.shape[0])
+        tic = _lap(stages, "measure", tic)
     data = out.finish()
     n = data["d"].size
     noise = rng.standard_normal(n) * data["sigma"] if opts.noise else np.zeros(n)
@@ -522,6 +537,7 @@ def simulate_scans(
     noisy *= noise[:, None]
     noisy += data["exact"]
     cloud = PointCloud(noisy, data["face"], traj[vp], data["sigma"], centres[data["row"]])
+    _lap(stages, "output", tic)
     seconds = time.perf_counter() - clock
     return ScanSimulation(
         cloud=cloud, exact_mm=data["exact"], normals=data["normal"], viewpoint=vp,
@@ -529,8 +545,15 @@ def simulate_scans(
         alpha_deg=data["alpha"], beta_deg=data["beta"], noise_mm=noise, viewpoint_trajectory=traj,
         viewpoint_profiles=np.array([p.size for p in prof], dtype=np.int64), n_rays=n_rays,
         rays_cast=int(jobs_vp.size * n_rays), rays_hit=int(counts[0]), rays_dropped=int(counts[1]),
-        rays_rejected=int(counts[2]), seconds=seconds, cast_seconds=cast_time,
+        rays_rejected=int(counts[2]), seconds=seconds, cast_seconds=stages["embree"], stage_seconds=stages,
     )
+
+
+def _lap(stages: dict, name: str, since: float) -> float:
+    """Add the time since ``since`` to ``stages[name]``; returns the time now."""
+    now = time.perf_counter()
+    stages[name] += now - since
+    return now
 
 
 class _Outputs:
