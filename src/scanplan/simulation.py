@@ -271,6 +271,10 @@ class _Refiner:
             raise ScanplanError(f"simulate_scans: the mesh has faces {missing[:5]} that are not among the faces given")
         self.tri_data = _triangle_table(np.asarray(part_mesh.mesh.triangles, dtype=float), self.tri_uv)
         self.tri_corner_uv = np.ascontiguousarray(self.tri_data[12:18])
+        # the face of each triangle as a rank among the face ids, small integers that sort in linear time
+        self.face_ids = np.unique(self.tri_face)
+        rank = np.searchsorted(self.face_ids, self.tri_face)
+        self.tri_rank = rank.astype(np.int16 if self.face_ids.size < (1 << 15) else np.int32)
         # (vertex, face) incidences with the vertex's parameters on that face, sorted by vertex
         vert = self.corners.ravel()
         face = np.repeat(self.tri_face, 3)
@@ -348,7 +352,9 @@ class _Refiner:
         bounds = np.r_[0, np.flatnonzero(np.diff(fid)) + 1, k] if k else np.zeros(1, dtype=np.int64)
         for lo, hi in zip(bounds[:-1].tolist(), bounds[1:].tolist()):
             face = self.faces[int(fid[lo])]
-            u_r, v_r, t_r, conv, tan = ray_newton(face.surface, o[:, lo:hi], d[:, lo:hi], t_mesh[lo:hi], u0[lo:hi], v0[lo:hi])
+            u_r, v_r, t_r, conv, tan = ray_newton(
+                face.surface, o[:, lo:hi], d[:, lo:hi], t_mesh[lo:hi], u0[lo:hi], v0[lo:hi]
+            )
             good = conv & (t_r > 0)
             inside = good & self._inside_triangle(tri[lo:hi], u_r, v_r)
             check = np.flatnonzero(good & ~inside)
@@ -510,10 +516,11 @@ def simulate_scans(
         tri = first_triangles(refiner.caster, o32, d32)
         tic = _lap(stages, "embree", tic)
         hit = np.flatnonzero(tri >= 0)
-        fid = refiner.tri_face[tri[hit]]
-        by_face = np.argsort(fid, kind="stable")  # hits grouped by face, in ray order within each
-        hit, fid = hit[by_face], fid[by_face]
+        # hits grouped by face, in ray order within each
+        by_face = np.argsort(refiner.tri_rank[tri[hit]], kind="stable")
+        hit = hit[by_face]
         tri = tri[hit].astype(np.int64)
+        fid = refiner.tri_face[tri]
         row = hit // n_rays + start  # profile of each hit
         ray = hit % n_rays
         vp = jobs_vp[row]
