@@ -503,8 +503,8 @@ def simulate_scans(
     frame_rows = np.ascontiguousarray(frames.reshape(n_vp, 9).T)  # (9, v): frame[i, j] in row 3 i + j
     fan_rows = np.ascontiguousarray(fan.reshape(-1, 3).T)  # (3, v n_rays), ray k of viewpoint i in column i n_rays + k
     centre_rows = np.ascontiguousarray(centres.T)
-    out = _Outputs(jobs_vp.size * n_rays)
     per_chunk = max(1, opts.chunk_rays // n_rays)
+    out = _Outputs(4 * per_chunk * n_rays, jobs_vp.size * n_rays)
     counts = np.zeros(3, dtype=np.int64)
     tic = time.perf_counter()
     stages["setup"] = tic - clock
@@ -564,27 +564,40 @@ def _lap(stages: dict, name: str, since: float) -> float:
 
 
 class _Outputs:
-    """Per-point results written block by block into arrays sized for every ray, shrunk at the end."""
+    """Per-point results written block by block into growing arrays, shrunk to size at the end.
+
+    The arrays grow geometrically (``ndarray.resize``, a reallocation in place)
+    up to ``limit`` rows, the most there can be (one point a ray).
+    """
 
     _FIELDS = {"exact": (3, float), "normal": (3, float), "sigma": (0, float), "d": (0, float), "alpha": (0, float),
                "beta": (0, float), "face": (0, np.int64), "row": (0, np.int64), "ray": (0, np.int64)}
 
-    def __init__(self, capacity: int) -> None:
+    def __init__(self, capacity: int, limit: int) -> None:
         self.size = 0
-        self.arrays = {k: np.empty((capacity, w) if w else capacity, dtype=dt) for k, (w, dt) in self._FIELDS.items()}
+        self.limit = int(limit)
+        self.capacity = min(int(capacity), self.limit)
+        self.arrays = {k: np.empty((self.capacity, w) if w else self.capacity, dtype=dt)
+                       for k, (w, dt) in self._FIELDS.items()}
 
     def add(self, **values: np.ndarray) -> None:
         """Append rows; vectors are given components first, (3, k)."""
         k = values["d"].size
+        if self.size + k > self.capacity:
+            self._resize(min(self.limit, max(2 * self.capacity, self.size + k)))
         sl = slice(self.size, self.size + k)
         for name, arr in values.items():
             self.arrays[name][sl] = arr.T if self._FIELDS[name][0] else arr
         self.size += k
 
+    def _resize(self, rows: int) -> None:
+        for arr in self.arrays.values():
+            arr.resize((rows,) + arr.shape[1:], refcheck=False)
+        self.capacity = rows
+
     def finish(self) -> dict[str, np.ndarray]:
-        """The arrays of the rows written (shrunk in place: no copy)."""
-        for name, arr in self.arrays.items():
-            arr.resize((self.size,) + arr.shape[1:], refcheck=False)
+        """The arrays of the rows written."""
+        self._resize(self.size)
         return self.arrays
 
 
