@@ -79,7 +79,7 @@ class SimulationOptions:
         given; ``1e-3`` of the part's diagonal by default. Hits are refined on
         the exact surfaces whatever it is.
     chunk_rays : int
-        Rays cast and refined per block (memory: about 40 doubles a ray).
+        Rays cast and refined per block (memory: 7 words a ray, about 40 doubles a ray that hits).
     """
 
     profile_spacing_mm: float | None = None
@@ -504,7 +504,7 @@ def simulate_scans(
     fan_rows = np.ascontiguousarray(fan.reshape(-1, 3).T)  # (3, v n_rays), ray k of viewpoint i in column i n_rays + k
     centre_rows = np.ascontiguousarray(centres.T)
     per_chunk = max(1, opts.chunk_rays // n_rays)
-    out = _Outputs(4 * per_chunk * n_rays, jobs_vp.size * n_rays)
+    out = _Outputs(max(4 * per_chunk * n_rays, _OUTPUT_ROWS), jobs_vp.size * n_rays)
     counts = np.zeros(3, dtype=np.int64)
     tic = time.perf_counter()
     stages["setup"] = tic - clock
@@ -563,11 +563,17 @@ def _lap(stages: dict, name: str, since: float) -> float:
     return now
 
 
-class _Outputs:
-    """Per-point results written block by block into growing arrays, shrunk to size at the end.
+#: Rows reserved for the results at first (address space only: pages are touched as rows are written).
+_OUTPUT_ROWS = 1 << 24
 
-    The arrays grow geometrically (``ndarray.resize``, a reallocation in place)
-    up to ``limit`` rows, the most there can be (one point a ray).
+
+class _Outputs:
+    """Per-point results written block by block into reserved arrays, shrunk to size at the end.
+
+    ``capacity`` rows are reserved (``np.empty``: untouched pages cost no
+    memory); past them the arrays grow geometrically (``ndarray.resize``, which
+    zero-fills the new rows) up to ``limit`` rows, the most there can be (one
+    point a ray).
     """
 
     _FIELDS = {"exact": (3, float), "normal": (3, float), "sigma": (0, float), "d": (0, float), "alpha": (0, float),
