@@ -1,4 +1,4 @@
-"""Closest points on flat parallelogram patches: the closed form against Newton and brute force."""
+"""Closest points: flat parallelograms in closed form, several surfaces at once, against Newton and brute force."""
 
 from __future__ import annotations
 
@@ -78,3 +78,55 @@ def test_twisted_or_rational_patches_take_the_newton_iteration():
         pts += rng.normal(scale=2.0, size=pts.shape)
         _, _, dist = closest_point_on_surface(other, pts)
         assert np.all(dist <= brute_force(other, pts, other.domain) + 1e-9)
+
+
+def _surfaces(rng: np.random.Generator, creased: bool) -> list[NurbsSurface]:
+    """Random rational surfaces of mixed degrees; with ``creased``, double knots (C0 lines) in u."""
+    out = []
+    for i in range(8):
+        p, q = (2, int(rng.integers(1, 4))) if creased else tuple(int(d) for d in rng.integers(1, 4, 2))
+        inner_u = [0.3, 0.3, 0.7, 0.7] if creased and i % 2 else list(np.sort(rng.uniform(0.1, 0.9, rng.integers(0, 3))))
+        ku = np.r_[np.zeros(p + 1), inner_u, np.ones(p + 1)] * (1 + i)
+        kv = np.r_[np.zeros(q + 1), np.sort(rng.uniform(0.1, 0.9, rng.integers(0, 3))), np.ones(q + 1)] - i
+        n_u, n_v = ku.size - p - 1, kv.size - q - 1
+        grid = np.stack(np.meshgrid(np.linspace(0, 10, n_u), np.linspace(0, 10, n_v), indexing="ij"), -1)
+        ctrl = np.concatenate([grid, 3.0 * rng.normal(size=(n_u, n_v, 1))], -1)
+        out.append(NurbsSurface(p, q, ku, kv, ctrl, rng.uniform(0.5, 2.0, (n_u, n_v))))
+    return out
+
+
+@pytest.mark.parametrize("order", [0, 1, 2])
+def test_surface_set_evaluates_as_each_surface_alone(order):
+    from scanplan.geometry.nurbs import surface_derivatives
+    from scanplan.geometry.surface_sets import SurfaceSet
+
+    rng = np.random.default_rng(52 + order)
+    surfaces = _surfaces(rng, creased=False) + _surfaces(rng, creased=True)
+    index = rng.integers(0, len(surfaces), 3000)
+    lo = np.array([s.domain for s in surfaces])[index]
+    u = rng.uniform(lo[:, 0] - 0.1, lo[:, 1] + 0.1)  # beyond the domains too (clamped)
+    v = rng.uniform(lo[:, 2] - 0.1, lo[:, 3] + 0.1)
+    got = SurfaceSet(tuple(surfaces)).derivatives(index, u, v, order)
+    for i, s in enumerate(surfaces):
+        rows = index == i
+        np.testing.assert_array_equal(got[rows], surface_derivatives(s, u[rows], v[rows], order))
+
+
+@pytest.mark.parametrize("creased", [False, True])
+def test_closest_points_on_surfaces_equal_separate_calls(creased):
+    from scanplan.geometry.projection import closest_points_on_surfaces
+
+    rng = np.random.default_rng(90 + creased)
+    surfaces = _surfaces(rng, creased) + [parallelogram(rng)]
+    points, boxes = [], []
+    for i, s in enumerate(surfaces):
+        u0, u1, v0, v1 = s.domain
+        near = surface_points(s, rng.uniform(u0, u1, 60), rng.uniform(v0, v1, 60))
+        points.append(near + rng.normal(scale=1.5, size=near.shape))
+        boxes.append(None if i % 2 else (u0, 0.5 * (u0 + u1), v0 + 0.2 * (v1 - v0), v1))
+    together = closest_points_on_surfaces(surfaces, points, boxes)
+    for s, pts, box, got in zip(surfaces, points, boxes, together):
+        alone = closest_point_on_surface(s, pts, bounds=box)
+        for a, b in zip(got, alone):
+            np.testing.assert_array_equal(a, b)
+        assert np.all(got[2] <= brute_force(s, pts, box or s.domain, 151) + 1e-9)

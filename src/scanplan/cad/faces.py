@@ -23,13 +23,13 @@ from scanplan.cad.sections import IgesFile
 from scanplan.cad.surfaces import decode_surface
 from scanplan.cad.topology import FaceRef, _int
 from scanplan.cad.transforms import entity_transform
-from scanplan.errors import GeometryError, IgesError
+from scanplan.errors import GeometryError, IgesError, ScanplanError
 from scanplan.geometry.curve_sets import CurveSet, curve_points_many
 from scanplan.geometry.discretize import adaptive_parameters_many
 from scanplan.geometry.nurbs import NurbsCurve, NurbsSurface, curve_points
 from scanplan.geometry.trim import TrimmedDomain, polygon_signed_area
 
-__all__ = ["FaceGeometry", "build_face"]
+__all__ = ["FaceGeometry", "build_face", "discretize_model_boundaries", "project_model_boundaries"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -87,7 +87,167 @@ def _discretize_model_curve(curves: list[NurbsCurve], tolerance: float) -> list[
     ts = adaptive_parameters_many(
         lambda s, owner: _by_curve(batch, s, owner, dim), [_breaks(c) for c in curves], tolerance
     )
-    return [curve_points(c, t) for c, t in zip(curves, ts)]
+    owner = np.repeat(np.arange(len(curves)), [t.size for t in ts])
+    return np.split(batch.points(owner, np.concatenate(ts)), np.cumsum([t.size for t in ts])[:-1])
+
+
+def _cached_polylines(iges: IgesFile, curves: list[NurbsCurve], tolerance: float) -> list[np.ndarray]:
+    """Model-space polylines of decoded curves within the tolerance, each discretized once per file.
+
+    A polyline depends only on its curve and the tolerance, so a curve shared by
+    several faces (a B-rep edge, a face placed twice) or discretized ahead by
+    :func:`discretize_model_boundaries` is looked up in :attr:`IgesFile.decoded`
+    (keyed by the curve object, which that memo keeps alive); the others are
+    discretized together (:func:`_discretize_model_curve`).
+    """
+    memo = iges.decoded
+    out: list[np.ndarray | None] = []
+    missing = []
+    for i, c in enumerate(curves):
+        hit = memo.get(("polyline", id(c), tolerance))
+        out.append(hit[1] if hit is not None and hit[0] is c else None)
+        if out[-1] is None:
+            missing.append(i)
+    if missing:
+        for i, xyz in zip(missing, _discretize_model_curve([curves[i] for i in missing], tolerance)):
+            xyz.setflags(write=False)
+            memo[("polyline", id(curves[i]), tolerance)] = (curves[i], xyz)
+            out[i] = xyz
+    return out
+
+
+def _model_boundary_calls(iges: IgesFile, ref: FaceRef) -> tuple[int, list[list[tuple[int, bool]]]]:
+    """The surface DE of a face and the model-space boundary curves :func:`build_face` projects.
+
+    One list of ``(curve DE, reversed)`` per projection call, in the order the call
+    stacks their polylines: a 510 loop's edges; a 142 curve on a surface whose
+    model-space curve is taken first (the choice of :func:`_curve_on_surface_pieces`);
+    each edge of a 141 boundary whose parameter-space curves are not tried first.
+    Parameter curves that fail or disagree and fall back to the model-space ones are
+    left to the face.
+    """
+    p = iges.parameters.get(ref.entity, ())
+    calls: list[list[tuple[int, bool]]] = []
+    surf_de = 0
+    if ref.entity_type == 510:
+        surf_de = _int(p[0])
+        for q in p[3 : 3 + _int(p[1])]:
+            calls.append(list(_loop_508_edges(iges, _int(q))))
+    elif ref.entity_type == 144:
+        surf_de = _int(p[0])
+        entry = iges.entries.get(surf_de)
+        prefer = entry is not None and entry.entity_type == 128
+        n1, n2, pto = _int(p[1]), _int(p[2]), _int(p[3])
+        for q in ([pto] if n1 and pto else []) + [_int(x) for x in p[4 : 4 + n2]]:
+            c = iges.parameters.get(q, ())
+            if iges.entries.get(q) is None or iges.entries[q].entity_type != 142 or len(c) < 4:
+                continue
+            bptr, cptr, pref = _int(c[2]), _int(c[3]), _int(c[4], 0) if len(c) > 4 else 0
+            use_param = bptr > 0 and (prefer or cptr <= 0) and pref != 2 or (cptr <= 0 and bptr > 0)
+            if not use_param and cptr > 0:
+                calls.append([(cptr, False)])
+    elif ref.entity_type == 143:
+        surf_de = _int(p[1])
+        entry = iges.entries.get(surf_de)
+        prefer = entry is not None and entry.entity_type == 128
+        for q in p[3 : 3 + _int(p[2])]:
+            b = iges.parameters[_int(q)]
+            btype, k = _int(b[0]), 4
+            for _ in range(_int(b[3])):
+                crv, sense, m = _int(b[k]), _int(b[k + 1], 1), _int(b[k + 2])
+                if not (btype == 1 and prefer and m > 0):
+                    calls.append([(crv, sense == 2)])
+                k += 3 + m
+    return surf_de, calls
+
+
+def _boundary_calls(iges: IgesFile, refs: list[FaceRef]) -> list[tuple[int, list[list[tuple[int, bool]]]]]:
+    """:func:`_model_boundary_calls` of the faces whose entities can be read."""
+    out = []
+    for ref in refs:
+        try:
+            out.append(_model_boundary_calls(iges, ref))
+        except (IndexError, KeyError, TypeError, ScanplanError):
+            continue
+    return out
+
+
+def discretize_model_boundaries(iges: IgesFile, refs: list[FaceRef], tolerance: float) -> None:
+    """Discretize ahead, all in one batch, the model-space boundary curves of all faces.
+
+    The adaptive refinement (:func:`scanplan.geometry.discretize.adaptive_parameters_many`)
+    then runs its rounds once for the whole file instead of once per face; every
+    polyline is the one its curve gets alone, and :func:`build_face` finds them in
+    the file's memo (:func:`_cached_polylines`).  Entities that cannot be read or
+    curves that cannot be discretized are skipped here: the face that needs them
+    meets the failure itself and reports it as before.
+    """
+    curves: list[NurbsCurve] = []
+    seen: set[int] = set()
+    for _, calls in _boundary_calls(iges, refs):
+        for de in (de for call in calls for de, _ in call):
+            if de in seen:
+                continue
+            seen.add(de)
+            try:
+                curves.extend(c for c in decode_curve(iges, de) if c.dim == 3)
+            except ScanplanError:
+                continue
+    try:
+        _cached_polylines(iges, curves, tolerance)
+    except GeometryError:
+        pass  # one curve beyond the point limit: each face discretizes its own curves and reports it
+
+
+def _projection_key(sdef, points: np.ndarray) -> tuple:
+    """Memo key of the analytic parameters of stacked boundary points on a surface definition."""
+    return ("analytic parameters", sdef.de, points.tobytes())
+
+
+def project_model_boundaries(iges: IgesFile, refs: list[FaceRef], tolerance: float) -> None:
+    """Map ahead the model-space boundary polylines of all faces to their surfaces' parameters.
+
+    Where a surface's inverse is a Newton projection (B-splines, surfaces built from
+    curves: :meth:`SurfaceDef.projection_target`), the polylines of all faces are
+    projected in one batch (:func:`scanplan.geometry.projection.closest_points_on_surfaces`,
+    each point's result the one of a separate call) and kept in the file's memo,
+    where :func:`_project_polylines` finds them.  Faces whose entities cannot be read
+    are skipped, and a batch that fails leaves every face to its own projections.
+    """
+    from scanplan.cad.surfaces import decode_surface as _decode_surface
+    from scanplan.geometry.projection import closest_points_on_surfaces
+
+    memo = iges.decoded
+    requests: dict[tuple, tuple[np.ndarray, tuple]] = {}
+    for surf_de, calls in _boundary_calls(iges, refs):
+        if not calls:
+            continue
+        try:
+            sdef = _decode_surface(iges, surf_de)
+            target = sdef.projection_target()
+            if target is None:
+                continue
+            for call in calls:
+                parts = _polylines_of(iges, [(decode_curve(iges, de), rev) for de, rev in call], tolerance)
+                if not parts:
+                    continue
+                pts = np.vstack(parts)
+                key = _projection_key(sdef, pts)
+                if key not in memo:
+                    requests[key] = (pts, target)
+        except ScanplanError:
+            continue
+    if not requests:
+        return
+    items = list(requests.items())
+    try:
+        results = closest_points_on_surfaces(
+            [target[0] for _, (_, target) in items], [pts for _, (pts, _) in items], [target[1] for _, (_, target) in items]
+        )
+    except GeometryError:
+        return
+    for (key, (_, target)), (uv, _, _) in zip(items, results):
+        memo[key] = uv if target[2] is None else target[2](uv)
 
 
 def _discretize_parameter_curve(curves: list[NurbsCurve], sdef, tolerance: float) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -106,26 +266,29 @@ def _discretize_parameter_curve(curves: list[NurbsCurve], sdef, tolerance: float
         return sdef.points(sdef.from_iges_parameters(_by_curve(batch, s, owner, 2)))
 
     ts = adaptive_parameters_many(to_model, [_breaks(c) for c in curves], tolerance)
-    out = []
-    for c, t in zip(curves, ts):
-        uv = sdef.from_iges_parameters(curve_points(c, t)[:, :2])
-        out.append((sdef.points(uv), uv))
-    return out
+    # the final points of all curves in one evaluation (each is mapped on its own)
+    owner = np.repeat(np.arange(len(curves)), [t.size for t in ts])
+    uv = sdef.from_iges_parameters(_by_curve(batch, np.concatenate(ts), owner, 2))
+    xyz = sdef.points(uv)
+    cuts = np.cumsum([t.size for t in ts])[:-1]
+    return list(zip(np.split(xyz, cuts), np.split(uv, cuts)))
 
 
 def _model_polylines(iges: IgesFile, de: int, tolerance: float, reverse: bool = False) -> list[np.ndarray]:
     """One model-space polyline per curve of an entity (composites give several), in loop order."""
-    return _polylines_of([(decode_curve(iges, de), reverse)], tolerance)
+    return _polylines_of(iges, [(decode_curve(iges, de), reverse)], tolerance)
 
 
-def _polylines_of(entities: list[tuple[list[NurbsCurve], bool]], tolerance: float) -> list[np.ndarray]:
+def _polylines_of(
+    iges: IgesFile, entities: list[tuple[list[NurbsCurve], bool]], tolerance: float
+) -> list[np.ndarray]:
     """Model-space polylines of several entities' curves (each list reversed where asked), in order.
 
-    All the curves are discretized together (:func:`_discretize_model_curve`); each
-    polyline is the one its curve gets alone.
+    All the curves not yet discretized are discretized together
+    (:func:`_cached_polylines`); each polyline is the one its curve gets alone.
     """
     flat = [c for curves, _ in entities for c in curves]
-    lines = iter(_discretize_model_curve(flat, tolerance))
+    lines = iter(_cached_polylines(iges, flat, tolerance))
     parts = []
     for curves, reverse in entities:
         own = [xyz for xyz in (next(lines) for _ in curves) if xyz.shape[0] >= 2]
@@ -133,18 +296,27 @@ def _polylines_of(entities: list[tuple[list[NurbsCurve], bool]], tolerance: floa
     return parts
 
 
-def _project_polylines(parts: list[np.ndarray], sdef) -> list[_Piece]:
-    """Pieces of model-space polylines, with one projection call for all their points."""
+def _project_polylines(iges: IgesFile, parts: list[np.ndarray], sdef) -> list[_Piece]:
+    """Pieces of model-space polylines, with one projection call for all their points.
+
+    The parameters come from the file's memo where :func:`project_model_boundaries`
+    found them ahead.
+    """
     if not parts:
         return []
-    uv = sdef.analytic_parameters(np.vstack(parts))
+    pts = np.vstack(parts)
+    uv = iges.decoded.get(_projection_key(sdef, pts))
+    if uv is None:
+        uv = sdef.analytic_parameters(pts)
+    else:
+        uv = uv.copy()
     bounds = np.cumsum([0] + [xyz.shape[0] for xyz in parts])
     return [_Piece(xyz, uv[a:b]) for xyz, a, b in zip(parts, bounds[:-1], bounds[1:])]
 
 
 def _model_pieces(iges: IgesFile, de: int, sdef, tolerance: float, reverse: bool = False) -> list[_Piece]:
     """One piece per model-space curve of an entity (composites give several)."""
-    return _project_polylines(_model_polylines(iges, de, tolerance, reverse), sdef)
+    return _project_polylines(iges, _model_polylines(iges, de, tolerance, reverse), sdef)
 
 
 def _param_pieces(iges: IgesFile, de: int, sdef, tolerance: float, reverse: bool = False) -> list[_Piece]:
@@ -226,34 +398,65 @@ def _agrees(polyline: np.ndarray, curves: list[NurbsCurve], tol: float, probes: 
 
 
 def _boundary_141(iges: IgesFile, de: int, sdef, tolerance: float, prefer_parametric: bool) -> list[_Piece]:
-    """Pieces of a 141 boundary entity (IGES 5.3, 4.30)."""
+    """Pieces of a 141 boundary entity (IGES 5.3, 4.30).
+
+    Where the parameter-space curves are taken, those of all edges are discretized
+    together (each polyline is the one its curve gets alone); when one of them
+    cannot be read the edges are taken one by one, each falling back to its
+    model-space curve.
+    """
     p = iges.parameters[de]
     btype = _int(p[0])
     n = _int(p[3])
-    pieces = []
+    edges = []
     k = 4
     for _ in range(n):
         crv, sense, m = _int(p[k]), _int(p[k + 1], 1), _int(p[k + 2])
-        params = [_int(x) for x in p[k + 3 : k + 3 + m]]
+        edges.append((crv, sense, [_int(x) for x in p[k + 3 : k + 3 + m]]))
         k += 3 + m
+    together = None
+    if btype == 1 and prefer_parametric and any(params for _, _, params in edges):
+        try:
+            together = iter(_param_pieces_many(iges, [q for _, _, params in edges for q in params], sdef, tolerance))
+        except IgesError:
+            together = None
+    pieces = []
+    for crv, sense, params in edges:
         sub: list[_Piece] = []
         if btype == 1 and prefer_parametric and params:
-            try:
-                for q in params:
-                    sub.extend(_param_pieces(iges, q, sdef, tolerance))
-            except IgesError:
-                sub = []
+            if together is not None:
+                for _ in params:
+                    sub.extend(next(together))
+            else:
+                try:
+                    for q in params:
+                        sub.extend(_param_pieces(iges, q, sdef, tolerance))
+                except IgesError:
+                    sub = []
         if not sub:
             sub = _model_pieces(iges, crv, sdef, tolerance, reverse=(sense == 2))
         pieces.extend(sub)
     return pieces
 
 
-def _loop_508(iges: IgesFile, de: int, sdef, tolerance: float) -> list[_Piece]:
-    """Pieces of a 508 loop (IGES 5.3, 4.148); edges from 504 edge lists."""
+def _param_pieces_many(iges: IgesFile, des: list[int], sdef, tolerance: float) -> list[list[_Piece]]:
+    """:func:`_param_pieces` of several parameter-space curve entities, all discretized together."""
+    per_entity = [decode_curve(iges, q, parametric=True) for q in des]
+    pairs = iter(_discretize_parameter_curve([c for curves in per_entity for c in curves], sdef, tolerance))
+    out = []
+    for curves in per_entity:
+        own = [next(pairs) for _ in curves]
+        out.append([_Piece(xyz, uv) for xyz, uv in own if xyz.shape[0] >= 2])
+    return out
+
+
+def _loop_508_edges(iges: IgesFile, de: int):
+    """``(curve DE, reversed)`` of the edges of a 508 loop, in loop order (IGES 5.3, 4.148).
+
+    A generator: a malformed edge raises when it is reached.
+    """
     p = iges.parameters[de]
     n = _int(p[0])
-    edges: list[tuple[list[NurbsCurve], bool]] = []
     k = 1
     for _ in range(n):
         etype, edge_list, index, orient, m = (_int(p[k + j]) for j in range(5))
@@ -266,10 +469,14 @@ def _loop_508(iges: IgesFile, de: int, sdef, tolerance: float) -> list[_Piece]:
         q = iges.parameters[edge_list]
         if not 1 <= index <= _int(q[0]):
             raise iges.error(f"edge index {index} outside the edge list DE {edge_list}", entity=de)
-        curve_de = _int(q[1 + 5 * (index - 1)])
-        edges.append((decode_curve(iges, curve_de), orient == 0))
+        yield _int(q[1 + 5 * (index - 1)]), orient == 0
+
+
+def _loop_508(iges: IgesFile, de: int, sdef, tolerance: float) -> list[_Piece]:
+    """Pieces of a 508 loop (IGES 5.3, 4.148); edges from 504 edge lists."""
+    edges = [(decode_curve(iges, curve_de), rev) for curve_de, rev in _loop_508_edges(iges, de)]
     # all edges discretized together and projected in one call (both map every point on its own)
-    return _project_polylines(_polylines_of(edges, tolerance), sdef)
+    return _project_polylines(iges, _polylines_of(iges, edges, tolerance), sdef)
 
 
 def _chain(pieces: list[_Piece], join_tol: float) -> _Piece:

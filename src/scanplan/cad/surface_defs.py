@@ -156,6 +156,16 @@ class SurfaceDef:
         pts = _points_array(points, f"{type(self).__name__}.analytic_parameters")
         return self._local_parameters(apply_transform(self._inverse_matrix, pts))
 
+    def projection_target(self) -> tuple[NurbsSurface, tuple | None, object] | None:
+        """``(surface, bounds, map)`` where :meth:`analytic_parameters` is a closest-point search.
+
+        It is then ``map(closest_point_on_surface(surface, points, bounds=bounds)[0])``
+        (``map`` None for none), which lets the loader run those of many faces
+        together (:func:`scanplan.geometry.projection.closest_points_on_surfaces`).
+        None where the inverse is in closed form.
+        """
+        return None
+
     def from_iges_parameters(self, uv: np.ndarray) -> np.ndarray:
         """Map the entity's own IGES parameters (of 142 and 508 curves) to analytic ones, (m, 2)."""
         raise GeometryError(f"surface entity type {self.entity_type} (DE {self.de}) has no IGES parameter space")
@@ -455,6 +465,11 @@ class BSplineSurfaceDef(SurfaceDef):
         pts = _points_array(points, "BSplineSurfaceDef.analytic_parameters")
         return closest_point_on_surface(self.surface, pts, bounds=self.natural_bounds)[0]
 
+    def projection_target(self):
+        """``(surface, bounds, None)``: :meth:`analytic_parameters` is the closest point on the
+        B-spline within its natural bounds (no map after it)."""
+        return self.surface, self.natural_bounds, None
+
     def from_iges_parameters(self, uv):
         return _uv_array(uv, "BSplineSurfaceDef.from_iges_parameters").copy()
 
@@ -496,6 +511,12 @@ class _CurveBuiltDef(SurfaceDef):
         pts = _points_array(points, f"{type(self).__name__}.analytic_parameters")
         surface, uv_map = self._natural
         return uv_map.inverse(closest_point_on_surface(surface, pts)[0])
+
+    def projection_target(self):
+        """``(surface, None, map)``: :meth:`analytic_parameters` is the closest point on the
+        natural NURBS, then its parameters mapped back to analytic ones."""
+        surface, uv_map = self._natural
+        return surface, None, uv_map.inverse
 
 
 @dataclass(frozen=True, eq=False)

@@ -22,7 +22,7 @@ from scanplan.geometry.nurbs import (
     surface_grid_derivatives,
 )
 
-__all__ = ["closest_point_on_surface", "closest_point_on_curve"]
+__all__ = ["closest_point_on_surface", "closest_points_on_surfaces", "closest_point_on_curve"]
 
 _SEEDS = 3  # best grid samples each projection starts from
 #: k-d tree of the seed samples: built once per call for a few queries, so built the quick way
@@ -112,8 +112,10 @@ def _newton_step(hess: np.ndarray, gauss: np.ndarray, g: np.ndarray, fixed: np.n
 def _newton_project(evaluate, pts, x, lo, hi, tol, max_iter, size):
     """Projected, damped Newton iteration for ``min |F(x) - P|^2 / 2`` on boxes (eq. 6.6-6.8).
 
-    ``evaluate(x, 2)`` gives ``(F (m, dim), F' (m, d, dim), F'' (m, d, d, dim))`` and
-    ``evaluate(x, 0)`` gives ``F``; ``lo`` and ``hi`` (m, d) are one box per point.
+    ``evaluate(x, 2, rows)`` gives ``(F (m, dim), F' (m, d, dim), F'' (m, d, d, dim))`` and
+    ``evaluate(x, 0, rows)`` gives ``F`` (``rows`` the indices of ``x``'s points among
+    ``pts``); ``lo`` and ``hi`` (m, d) are one box per point and ``size`` a scalar or
+    one per point.
     Where the full Hessian is not positive definite the Gauss-Newton matrix takes
     its place, variables held on a bound by the gradient are frozen, and every step
     is backtracked until it satisfies the Armijo condition.  Stops on the zero-cosine
@@ -134,7 +136,7 @@ def _newton_project(evaluate, pts, x, lo, hi, tol, max_iter, size):
             break
         xi, target, low, high = x[todo], pts[todo], lo[todo], hi[todo]
         if buf_val is None:
-            val, jac, hes = evaluate(xi, 2)
+            val, jac, hes = evaluate(xi, 2, todo)
             buf_val = np.empty((x.shape[0],) + val.shape[1:])
             buf_jac = np.empty((x.shape[0],) + jac.shape[1:])
             buf_hes = np.empty((x.shape[0],) + hes.shape[1:])
@@ -142,9 +144,10 @@ def _newton_project(evaluate, pts, x, lo, hi, tol, max_iter, size):
             need = ~known[todo]
             if need.any():
                 rows_need = todo[need]
-                buf_val[rows_need], buf_jac[rows_need], buf_hes[rows_need] = evaluate(xi[need], 2)
+                buf_val[rows_need], buf_jac[rows_need], buf_hes[rows_need] = evaluate(xi[need], 2, rows_need)
             val, jac, hes = buf_val[todo], buf_jac[todo], buf_hes[todo]
         known[todo] = False
+        scale = size[todo] if isinstance(size, np.ndarray) else size
         r = val - target
         g = np.einsum("mid,md->mi", jac, r)
         gauss = np.einsum("mid,mjd->mij", jac, jac)
@@ -152,7 +155,7 @@ def _newton_project(evaluate, pts, x, lo, hi, tol, max_iter, size):
         fixed = ((xi <= low) & (g > 0)) | ((xi >= high) & (g < 0))
         r_len = _norms(r, 1)
         cosine = np.abs(g) / (_norms(jac, 2) * r_len[:, None] + _TINY)
-        done = (r_len <= tol * size) | np.all((cosine <= tol) | fixed, axis=1)
+        done = (r_len <= tol * scale) | np.all((cosine <= tol) | fixed, axis=1)
         step = _newton_step(hess, gauss, g, fixed)
         over = np.abs(step) > high - low  # shorten to at most the box, keeping the direction
         step *= np.min(np.where(over, (high - low) / np.where(over, np.abs(step), 1.0), 1.0), axis=1)[:, None]
@@ -168,9 +171,9 @@ def _newton_project(evaluate, pts, x, lo, hi, tol, max_iter, size):
                 break
             cand = np.clip(xi[rows] + alpha * step[rows], low[rows], high[rows])
             if halving == 0:
-                c_val, c_jac, c_hes = evaluate(cand, 2)
+                c_val, c_jac, c_hes = evaluate(cand, 2, todo[rows])
             else:
-                c_val = evaluate(cand, 0)
+                c_val = evaluate(cand, 0, todo[rows])
             fc = 0.5 * np.sum((c_val - target[rows]) ** 2, axis=1)
             decrease = np.minimum(np.sum(g[rows] * (cand - xi[rows]), axis=1), 0.0)
             ok = fc <= f0[rows] + 1e-4 * decrease + slack[rows]
@@ -182,7 +185,7 @@ def _newton_project(evaluate, pts, x, lo, hi, tol, max_iter, size):
             rows = rows[~ok]
             alpha *= 0.5
         done[rows] = True  # no decrease along the Newton direction
-        done |= _norms(np.einsum("mid,mi->md", jac, step), 1) <= tol * size
+        done |= _norms(np.einsum("mid,mi->md", jac, step), 1) <= tol * scale
         x[todo] = new
         todo = todo[~done]
     return x
@@ -194,7 +197,7 @@ def _c0_edges(knots: np.ndarray, degree: int, lo: float, hi: float) -> np.ndarra
     return np.r_[lo, values[(counts >= degree) & (values > lo) & (values < hi)], hi]
 
 
-def _project_cells(evaluate, pts, seeds, edges, tol, max_iter, size):
+def _project_cells(evaluate, pts, seeds, edges, tol, max_iter, size, owner=None):
     """Newton projection cell by cell, the cells being split by C0 knot lines (creases).
 
     Inside a cell the surface (curve) is smooth, so a crease is handled as a bound of
@@ -203,48 +206,75 @@ def _project_cells(evaluate, pts, seeds, edges, tol, max_iter, size):
     gradient moves on into the neighbouring cell when the slope there also points
     downhill into it, and its Newton iteration continues in that cell.
 
-    ``edges`` is one array per parameter from :func:`_c0_edges`; returns (m, d).
+    ``edges`` is one array per parameter from :func:`_c0_edges`; or, with ``owner``
+    (m,) int, per parameter a list of such arrays, one per owner (the surface of
+    each point, see :func:`closest_points_on_surfaces`), ``size`` then one per point.
+    Every point is iterated on its own, with the rounds of crease crossing its own
+    edges allow.  Returns (m, d).
     """
+    m = seeds.shape[0]
+    if owner is None:
+        owner = np.zeros(m, dtype=np.intp)
+        edges = [[e] for e in edges]
+    # per parameter: the owners' edges padded with +inf (never below a parameter), and their counts
+    table, count = [], []
+    for per_owner in edges:
+        t = np.full((len(per_owner), max(e.size for e in per_owner)), np.inf)
+        for i, e in enumerate(per_owner):
+            t[i, : e.size] = e
+        table.append(t)
+        count.append(np.array([e.size for e in per_owner]))
+    rounds = 2 + 2 * sum(c - 2 for c in count)  # per owner
+    limit = rounds[owner]
     x = seeds.copy()
-    found = [np.searchsorted(e, x[:, a], side="right") - 1 for a, e in enumerate(edges)]
-    cell = np.stack([np.clip(f, 0, e.size - 2) for f, e in zip(found, edges)], 1)
+    # searchsorted(e, x, "right") - 1 in each point's own edges
+    cell = np.stack(
+        [np.clip((t[owner] <= x[:, a, None]).sum(axis=1) - 1, 0, c[owner] - 2) for a, (t, c) in enumerate(zip(table, count))],
+        1,
+    )
 
-    def box(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        low = np.stack([e[c[:, a]] for a, e in enumerate(edges)], 1)
-        top = np.stack([e[c[:, a] + 1] for a, e in enumerate(edges)], 1)
-        last = np.stack([c[:, a] == e.size - 2 for a, e in enumerate(edges)], 1)
+    def box(c: np.ndarray, who: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        low = np.stack([t[who, c[:, a]] for a, t in enumerate(table)], 1)
+        top = np.stack([t[who, c[:, a] + 1] for a, t in enumerate(table)], 1)
+        last = np.stack([c[:, a] == n[who] - 2 for a, n in enumerate(count)], 1)
         return low, np.where(last, top, np.nextafter(top, -np.inf))
 
-    active = np.arange(x.shape[0])
-    for _ in range(2 + 2 * sum(e.size - 2 for e in edges)):
-        low, high = box(cell[active])
-        x[active] = _newton_project(evaluate, pts[active], x[active], low, high, tol, max_iter, size)
-        xa, moves = x[active], np.zeros(active.size, dtype=bool)
-        for a, e in enumerate(edges):
-            if e.size == 2:
-                continue
-            c = cell[active, a]
-            # only points held on an inner cell bound can cross: the others need no slopes
-            on = np.flatnonzero(((xa[:, a] <= low[:, a]) & (c > 0)) | ((xa[:, a] >= high[:, a]) & (c < e.size - 2)))
-            if on.size == 0:
-                continue
-            xo, co, target = xa[on], c[on], pts[active[on]]
-            val, jac, _ = evaluate(xo, 2)
-            g = np.einsum("md,md->m", jac[:, a], val - target)
-            down = (xo[:, a] <= low[on, a]) & (co > 0) & (g > 0)
-            up = (xo[:, a] >= high[on, a]) & (co < e.size - 2) & (g < 0)
-            other = xo.copy()
-            other[down, a] = np.nextafter(e[co[down]], -np.inf)
-            other[up, a] = e[co[up] + 1]
-            val_o, jac_o, _ = evaluate(other, 2)
-            g_o = np.einsum("md,md->m", jac_o[:, a], val_o - target)
-            go = (down & (g_o > 0)) | (up & (g_o < 0))
-            cell[active[on[go]], a] += np.where(up[go], 1, -1)
-            x[active[on[go]], a] = other[go, a]
-            moves[on[go]] = True
-        active = active[moves]
+    active = np.arange(m)
+    for r in range(int(rounds.max())):
+        active = active[limit[active] > r]
         if active.size == 0:
             break
+        who = owner[active]
+        low, high = box(cell[active], who)
+        sub_size = size[active] if isinstance(size, np.ndarray) else size
+        x[active] = _newton_project(
+            lambda xs, order, rows, _a=active: evaluate(xs, order, _a[rows]),
+            pts[active], x[active], low, high, tol, max_iter, sub_size,
+        )
+        xa, moves = x[active], np.zeros(active.size, dtype=bool)
+        for a, (t, n) in enumerate(zip(table, count)):
+            c = cell[active, a]
+            last_cell = n[who] - 2
+            # only points held on an inner cell bound can cross: the others need no slopes
+            on = np.flatnonzero(((xa[:, a] <= low[:, a]) & (c > 0)) | ((xa[:, a] >= high[:, a]) & (c < last_cell)))
+            if on.size == 0:
+                continue
+            rows = active[on]
+            xo, co, target = xa[on], c[on], pts[rows]
+            val, jac, _ = evaluate(xo, 2, rows)
+            g = np.einsum("md,md->m", jac[:, a], val - target)
+            down = (xo[:, a] <= low[on, a]) & (co > 0) & (g > 0)
+            up = (xo[:, a] >= high[on, a]) & (co < last_cell[on]) & (g < 0)
+            other = xo.copy()
+            other[down, a] = np.nextafter(t[who[on][down], co[down]], -np.inf)
+            other[up, a] = t[who[on][up], co[up] + 1]
+            val_o, jac_o, _ = evaluate(other, 2, rows)
+            g_o = np.einsum("md,md->m", jac_o[:, a], val_o - target)
+            go = (down & (g_o > 0)) | (up & (g_o < 0))
+            cell[rows[go], a] += np.where(up[go], 1, -1)
+            x[rows[go], a] = other[go, a]
+            moves[on[go]] = True
+        active = active[moves]
     return x
 
 
@@ -340,6 +370,47 @@ def _closest_on_affine(c: np.ndarray, a: np.ndarray, pts: np.ndarray, lo: np.nda
     return out
 
 
+def _grid_seeds(surface: NurbsSurface, pts: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, int]:
+    """Start parameters ``(m k, 2)``: per point its ``k`` nearest samples of a grid over the box.
+
+    The grid lines are re-spaced so that samples lie about equally far apart in
+    model space (:func:`_even_lines`), 16 per control point and direction (33 to 257).
+    """
+    from scipy.spatial import cKDTree
+
+    m = pts.shape[0]
+    n_u, n_v = surface.weights.shape
+    count_u, count_v = int(np.clip(16 * n_u, 33, 257)), int(np.clip(16 * n_v, 33, 257))
+    gu = _start_lines(surface.knots_u, lo[0], hi[0], 33)
+    gv = _start_lines(surface.knots_v, lo[1], hi[1], 33)
+    coarse = surface_grid_derivatives(surface, gu, gv, 0)[:, :, 0, 0]
+    gu = _even_lines(gu, np.linalg.norm(np.diff(coarse, axis=0), axis=2).max(axis=1), count_u)
+    gv = _even_lines(gv, np.linalg.norm(np.diff(coarse, axis=1), axis=2).max(axis=0), count_v)
+    samples = surface_grid_derivatives(surface, gu, gv, 0)[:, :, 0, 0].reshape(-1, 3)
+    if not np.all(np.isfinite(samples)):
+        raise GeometryError("closest_point_on_surface: the surface overflows (non-finite sample points)")
+    k = min(_SEEDS, samples.shape[0])
+    _, near = cKDTree(samples, **_TREE).query(pts, k=k)
+    near = np.asarray(near).reshape(m, k)
+    if np.any(near >= samples.shape[0]):
+        raise GeometryError("closest_point_on_surface: distances overflow (coordinates too large)")
+    seeds = np.stack([gu[near // gv.size], gv[near % gv.size]], axis=-1).reshape(-1, 2)
+    return seeds, k
+
+
+def _newton_terms(d: np.ndarray, order: int):
+    """``S`` (order 0), or ``(S, (S_u, S_v), ((S_uu, S_uv), (S_uv, S_vv)))`` from a derivative table."""
+    if order == 0:
+        return d[:, 0, 0]
+    return d[:, 0, 0], d[:, _JAC_K, _JAC_L], d[:, _HES_K, _HES_L]
+
+
+def _net_size(surface: NurbsSurface) -> float:
+    """Diagonal of the control net's bounding box, mm (the scale of the stopping tests)."""
+    ctrl = surface.control_points.reshape(-1, 3)
+    return float(np.linalg.norm(ctrl.max(axis=0) - ctrl.min(axis=0))) or 1.0
+
+
 def closest_point_on_surface(
     surface: NurbsSurface,
     points: np.ndarray,
@@ -401,35 +472,13 @@ def closest_point_on_surface(
         xyz = _surface_ders(surface, uv[:, 0], uv[:, 1], 0)[:, 0, 0]
         return uv, xyz, _norms(xyz - pts, 1)
     if uv0 is None:
-        from scipy.spatial import cKDTree
+        seeds, k = _grid_seeds(surface, pts, lo, hi)
 
-        n_u, n_v = surface.weights.shape
-        count_u, count_v = int(np.clip(16 * n_u, 33, 257)), int(np.clip(16 * n_v, 33, 257))
-        gu = _start_lines(surface.knots_u, lo[0], hi[0], 33)
-        gv = _start_lines(surface.knots_v, lo[1], hi[1], 33)
-        coarse = surface_grid_derivatives(surface, gu, gv, 0)[:, :, 0, 0]
-        gu = _even_lines(gu, np.linalg.norm(np.diff(coarse, axis=0), axis=2).max(axis=1), count_u)
-        gv = _even_lines(gv, np.linalg.norm(np.diff(coarse, axis=1), axis=2).max(axis=0), count_v)
-        samples = surface_grid_derivatives(surface, gu, gv, 0)[:, :, 0, 0].reshape(-1, 3)
-        if not np.all(np.isfinite(samples)):
-            raise GeometryError("closest_point_on_surface: the surface overflows (non-finite sample points)")
-        k = min(_SEEDS, samples.shape[0])
-        _, near = cKDTree(samples, **_TREE).query(pts, k=k)
-        near = np.asarray(near).reshape(m, k)
-        if np.any(near >= samples.shape[0]):
-            raise GeometryError("closest_point_on_surface: distances overflow (coordinates too large)")
-        seeds = np.stack([gu[near // gv.size], gv[near % gv.size]], axis=-1).reshape(-1, 2)
+    def evaluate(uv: np.ndarray, order: int, rows=None):
+        # no S_uuv, S_uvv, S_uuvv
+        return _newton_terms(_surface_ders(surface, uv[:, 0], uv[:, 1], order, total=order), order)
 
-    def evaluate(uv: np.ndarray, order: int):
-        d = _surface_ders(surface, uv[:, 0], uv[:, 1], order, total=order)  # no S_uuv, S_uvv, S_uuvv
-        if order == 0:
-            return d[:, 0, 0]
-        jac = d[:, _JAC_K, _JAC_L]  # (m, 2, 3): S_u, S_v
-        hes = d[:, _HES_K, _HES_L]  # (m, 2, 2, 3): S_uu, S_uv; S_uv, S_vv
-        return d[:, 0, 0], jac, hes
-
-    ctrl = surface.control_points.reshape(-1, 3)
-    size = float(np.linalg.norm(ctrl.max(axis=0) - ctrl.min(axis=0))) or 1.0
+    size = _net_size(surface)
     rep = np.repeat(pts, k, axis=0)
     edges = [
         _c0_edges(surface.knots_u, surface.degree_u, lo[0], hi[0]),
@@ -437,6 +486,81 @@ def closest_point_on_surface(
     ]
     uv = _project_cells(evaluate, rep, seeds.reshape(-1, 2), edges, tol, max_iter, size)
     return _finish(evaluate(uv, 0), rep, uv, m, k)
+
+
+def closest_points_on_surfaces(
+    surfaces: list[NurbsSurface],
+    points: list[np.ndarray],
+    bounds: list[tuple[float, float, float, float] | None] | None = None,
+    *,
+    tol: float = 1e-10,
+    max_iter: int = 50,
+) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """:func:`closest_point_on_surface` of several surfaces, each with its own points, at once.
+
+    Returns what ``closest_point_on_surface(surfaces[i], points[i], bounds=bounds[i])``
+    returns, for every ``i``.  The surfaces without creases inside their box share
+    one Newton iteration whose evaluations cover all their points
+    (:class:`scanplan.geometry.surface_sets.SurfaceSet`, the same floating-point
+    operations per point); every point is iterated on its own, from the same seeds
+    (:func:`_grid_seeds`), so its result is the one of the separate call.  Flat
+    parallelograms and creased surfaces take the separate call.
+
+    Parameters
+    ----------
+    surfaces : list of NurbsSurface
+    points : list of (m_i, 3) float, mm
+    bounds : list of (u0, u1, v0, v1) or None, optional
+        Per surface, the parameter box to stay in.
+    tol, max_iter
+        As in :func:`closest_point_on_surface`.
+
+    Returns
+    -------
+    list of (uv (m_i, 2), xyz (m_i, 3) mm, dist (m_i,) mm)
+    """
+    from scanplan.geometry.surface_sets import SurfaceSet
+
+    n = len(surfaces)
+    bounds = [None] * n if bounds is None else list(bounds)
+    if len(points) != n or len(bounds) != n:
+        raise GeometryError(
+            f"closest_points_on_surfaces: expected one point array and one box per surface ({n}), "
+            f"got {len(points)} and {len(bounds)}"
+        )
+    tol, max_iter = _solver_options(tol, max_iter, "closest_points_on_surfaces")
+    results: list = [None] * n
+    batch = []
+    for i, (surface, pts_i, box) in enumerate(zip(surfaces, points, bounds)):
+        pts = _query_points(pts_i, 3, "closest_points_on_surfaces")
+        lo, hi = _box(surface.domain, box, "closest_points_on_surfaces")
+        if pts.shape[0] == 0 or _affine_patch(surface) is not None:
+            results[i] = closest_point_on_surface(surface, pts, bounds=box, tol=tol, max_iter=max_iter)
+            continue
+        seeds, k = _grid_seeds(surface, pts, lo, hi)
+        batch.append((i, pts, lo, hi, seeds, k))
+    if not batch:
+        return results
+    members = SurfaceSet(tuple(surfaces[item[0]] for item in batch))
+    counts = np.array([item[1].shape[0] * item[5] for item in batch])
+    owner = np.repeat(np.arange(len(batch)), counts)
+    rep = np.concatenate([np.repeat(item[1], item[5], axis=0) for item in batch])
+    seeds = np.concatenate([item[4].reshape(-1, 2) for item in batch])
+    size = np.repeat(np.array([_net_size(surfaces[item[0]]) for item in batch]), counts)
+    edges = [
+        [_c0_edges(s.knots_u, s.degree_u, item[2][0], item[3][0]) for s, item in zip(members.surfaces, batch)],
+        [_c0_edges(s.knots_v, s.degree_v, item[2][1], item[3][1]) for s, item in zip(members.surfaces, batch)],
+    ]
+
+    def evaluate(uv: np.ndarray, order: int, rows: np.ndarray):
+        return _newton_terms(members.derivatives(owner[rows], uv[:, 0], uv[:, 1], order, total=order), order)
+
+    uv = _project_cells(evaluate, rep, seeds, edges, tol, max_iter, size, owner)
+    values = members.derivatives(owner, uv[:, 0], uv[:, 1], 0)[:, 0, 0]
+    cuts = np.cumsum(counts)[:-1]
+    for item, val_i, rep_i, uv_i in zip(batch, np.split(values, cuts), np.split(rep, cuts), np.split(uv, cuts)):
+        results[item[0]] = _finish(val_i, rep_i, uv_i, item[1].shape[0], item[5])
+    return results
 
 
 def closest_point_on_curve(
@@ -502,7 +626,7 @@ def closest_point_on_curve(
             raise GeometryError("closest_point_on_curve: distances overflow (coordinates too large)")
         seeds = grid[near]
 
-    def evaluate(t: np.ndarray, order: int):
+    def evaluate(t: np.ndarray, order: int, rows=None):
         d = _curve_ders(curve, t[:, 0], order)
         if order == 0:
             return d[:, 0]

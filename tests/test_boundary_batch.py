@@ -1,0 +1,67 @@
+"""Model-space boundaries discretized and projected ahead for the whole file, against each face alone."""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import scanplan
+from scanplan.cad import faces as faces_module
+from scanplan.cad.part import _model_extent
+from scanplan.cad.sections import read_iges
+from scanplan.cad.topology import find_faces
+
+PARTS = Path(__file__).resolve().parents[1] / "data" / "parts"
+
+
+@pytest.mark.parametrize("name", ["twoCars.igs", "bracket.iges", "cube_cylinder.igs"])
+def test_batched_polylines_are_those_of_each_curve_alone(name):
+    iges = read_iges(PARTS / name)
+    refs, _ = find_faces(iges)
+    tolerance = 5e-5 * _model_extent(iges)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        faces_module.discretize_model_boundaries(iges, refs, tolerance)
+    cached = [v for k, v in iges.decoded.items() if k[0] == "polyline"]
+    assert len(cached) > 10
+    for curve, xyz in cached:
+        alone = faces_module._discretize_model_curve([curve], tolerance)[0]
+        np.testing.assert_array_equal(xyz, alone)
+
+
+@pytest.mark.parametrize("name", ["twoCars.igs", "bracket.iges", "cube_cylinder.igs"])
+def test_load_part_is_the_same_without_the_batch(name, monkeypatch):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        batched = scanplan.load_part(PARTS / name)
+        monkeypatch.setattr(faces_module, "discretize_model_boundaries", lambda *args: None)
+        monkeypatch.setattr(faces_module, "project_model_boundaries", lambda *args: None)
+        alone = scanplan.load_part(PARTS / name)
+    assert [f.id for f in batched.faces] == [f.id for f in alone.faces]
+    for a, b in zip(batched.faces, alone.faces):
+        np.testing.assert_array_equal(a.domain.outer, b.domain.outer)
+        assert len(a.domain.holes) == len(b.domain.holes)
+        for ha, hb in zip(a.domain.holes, b.domain.holes):
+            np.testing.assert_array_equal(ha, hb)
+        np.testing.assert_array_equal(a.surface.control_points, b.surface.control_points)
+
+
+@pytest.mark.parametrize("name", ["cube_cylinder.igs", "bracket.iges"])
+def test_projections_ahead_are_those_of_each_face_alone(name):
+    from scanplan.cad.surfaces import decode_surface
+
+    iges = read_iges(PARTS / name)
+    refs, _ = find_faces(iges)
+    tolerance = 5e-5 * _model_extent(iges)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        faces_module.discretize_model_boundaries(iges, refs, tolerance)
+        faces_module.project_model_boundaries(iges, refs, tolerance)
+    ahead = [(k, v) for k, v in iges.decoded.items() if k[0] == "analytic parameters"]
+    assert len(ahead) >= 3
+    for (_, de, raw), uv in ahead:
+        pts = np.frombuffer(raw).reshape(-1, 3)
+        np.testing.assert_array_equal(uv, decode_surface(iges, de).analytic_parameters(pts))
