@@ -12,7 +12,10 @@ without repeating a profile. A profile is the sensor's fan of rays
 
 Every ray is cast against the part's tessellation with Embree; the first hit is
 refined by Newton's method on the exact NURBS surface of the face hit
-(:func:`scanplan.accuracy.refine_ray_hits`). When the exact intersection falls
+(:func:`scanplan.accuracy.ray_newton`, the iteration of
+:func:`~scanplan.accuracy.refine_ray_hits`), all the hits of a block on one
+face together, and the normal comes from the derivatives of its last
+evaluation. When the exact intersection falls
 outside that face's trims (a ray near a shared edge, where the flat triangles
 and the surfaces differ), the faces meeting at the hit triangle's corners are
 tried and the nearest exact intersection inside its trims is kept; a ray with
