@@ -273,7 +273,7 @@ class _Refiner:
         if missing:
             raise ScanplanError(f"simulate_scans: the mesh has faces {missing[:5]} that are not among the faces given")
         self.tri_data = _triangle_table(np.asarray(part_mesh.mesh.triangles, dtype=float), self.tri_uv)
-        self.tri_corner_uv = np.ascontiguousarray(self.tri_data[12:18])
+        self.tri_corner_uv = np.ascontiguousarray(self.tri_uv.reshape(-1, 6).T)  # u0, v0, u1, v1, u2, v2
         # the face of each triangle as a rank among the face ids, small integers that sort in linear time
         self.face_ids = np.unique(self.tri_face)
         rank = np.searchsorted(self.face_ids, self.tri_face)
@@ -294,7 +294,7 @@ class _Refiner:
         :func:`~scanplan.visibility.rays.barycentric_uv`, from per-triangle
         constants: corner ``a``, normal ``n = e1 x e2``, the dual vectors
         ``g1, g2`` giving the barycentric coordinates ``(p - a) . g`` and the
-        corners' parameters.
+        corners' parameters (``u = u_a + w_b (u_b - u_a) + w_c (u_c - u_a)``).
 
         Returns
         -------
@@ -308,10 +308,14 @@ class _Refiner:
             rel = o + t * d - a
             w1 = _dot3(rel, c[6:9])
             w2 = _dot3(rel, c[9:12])
-            bary = np.clip(np.stack([1.0 - w1 - w2, w1, w2]), 0.0, 1.0)
-            bary /= bary.sum(axis=0)
-        u = bary[0] * c[12] + bary[1] * c[14] + bary[2] * c[16]
-        v = bary[0] * c[13] + bary[1] * c[15] + bary[2] * c[17]
+            # a point just outside its triangle: barycentric coordinates clipped to [0, 1] and renormalised
+            out = np.flatnonzero((w1 < 0.0) | (w2 < 0.0) | (w1 + w2 > 1.0))
+            if out.size:
+                bary = np.clip(np.stack([1.0 - w1[out] - w2[out], w1[out], w2[out]]), 0.0, 1.0)
+                bary /= bary.sum(axis=0)
+                w1[out], w2[out] = bary[1], bary[2]
+        u = c[12] + w1 * c[14] + w2 * c[16]
+        v = c[13] + w1 * c[15] + w2 * c[17]
         return t, u, v
 
     def _inside_triangle(self, tri: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -422,7 +426,8 @@ def _triangle_table(triangles: np.ndarray, tri_uv: np.ndarray) -> np.ndarray:
     and ``g2 = (d00 e2 - d01 e1) / den`` (3 each; ``d_ij`` the dot products of the
     edges ``e1 = b - a``, ``e2 = c - a`` and ``den = d00 d11 - d01^2``, so that
     ``(p - a) . g1`` and ``(p - a) . g2`` are the barycentric weights of ``b``
-    and ``c``), and the corners' ``(u, v)`` (6).
+    and ``c``), the parameters ``(u, v)`` of ``a`` and their differences
+    ``b - a`` and ``c - a`` (2 each).
     """
     a = triangles[:, 0]
     e1 = triangles[:, 1] - a
@@ -434,7 +439,8 @@ def _triangle_table(triangles: np.ndarray, tri_uv: np.ndarray) -> np.ndarray:
         den = (d00 * d11 - d01 * d01)[:, None]
         g1 = (d11[:, None] * e1 - d01[:, None] * e2) / den
         g2 = (d00[:, None] * e2 - d01[:, None] * e1) / den
-    table = np.concatenate([a, np.cross(e1, e2), g1, g2, tri_uv.reshape(-1, 6)], axis=1)
+    uv = tri_uv.reshape(-1, 3, 2)
+    table = np.concatenate([a, np.cross(e1, e2), g1, g2, uv[:, 0], uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]], axis=1)
     return np.ascontiguousarray(table.T)
 
 
