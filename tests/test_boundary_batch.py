@@ -24,7 +24,7 @@ def test_batched_polylines_are_those_of_each_curve_alone(name):
     tolerance = 5e-5 * _model_extent(iges)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        faces_module.discretize_model_boundaries(iges, refs, tolerance)
+        faces_module.prepare_boundaries(iges, refs, tolerance)
     cached = [v for k, v in iges.decoded.items() if k[0] == "polyline"]
     assert len(cached) > 10
     for curve, xyz in cached:
@@ -32,13 +32,12 @@ def test_batched_polylines_are_those_of_each_curve_alone(name):
         np.testing.assert_array_equal(xyz, alone)
 
 
-@pytest.mark.parametrize("name", ["twoCars.igs", "bracket.iges", "cube_cylinder.igs"])
+@pytest.mark.parametrize("name", ["twoCars.igs", "bracket.iges", "cube_cylinder.igs", "example_45_faces.iges"])
 def test_load_part_is_the_same_without_the_batch(name, monkeypatch):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         batched = scanplan.load_part(PARTS / name)
-        monkeypatch.setattr(faces_module, "discretize_model_boundaries", lambda *args: None)
-        monkeypatch.setattr(faces_module, "project_model_boundaries", lambda *args: None)
+        monkeypatch.setattr(faces_module, "prepare_boundaries", lambda *args: None)
         alone = scanplan.load_part(PARTS / name)
     assert [f.id for f in batched.faces] == [f.id for f in alone.faces]
     for a, b in zip(batched.faces, alone.faces):
@@ -49,7 +48,7 @@ def test_load_part_is_the_same_without_the_batch(name, monkeypatch):
         np.testing.assert_array_equal(a.surface.control_points, b.surface.control_points)
 
 
-@pytest.mark.parametrize("name", ["cube_cylinder.igs", "bracket.iges"])
+@pytest.mark.parametrize("name", ["cube_cylinder.igs", "bracket.iges", "example_45_faces.iges"])
 def test_projections_ahead_are_those_of_each_face_alone(name):
     from scanplan.cad.surfaces import decode_surface
 
@@ -58,8 +57,7 @@ def test_projections_ahead_are_those_of_each_face_alone(name):
     tolerance = 5e-5 * _model_extent(iges)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        faces_module.discretize_model_boundaries(iges, refs, tolerance)
-        faces_module.project_model_boundaries(iges, refs, tolerance)
+        faces_module.prepare_boundaries(iges, refs, tolerance)
     ahead = [(k, v) for k, v in iges.decoded.items() if k[0] == "analytic parameters"]
     assert len(ahead) >= 3
     for (_, de, raw), uv in ahead:

@@ -29,7 +29,7 @@ from scanplan.geometry.discretize import adaptive_parameters_many
 from scanplan.geometry.nurbs import NurbsCurve, NurbsSurface, curve_points
 from scanplan.geometry.trim import TrimmedDomain, polygon_signed_area
 
-__all__ = ["FaceGeometry", "build_face", "discretize_model_boundaries", "project_model_boundaries"]
+__all__ = ["FaceGeometry", "build_face", "prepare_boundaries"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -96,7 +96,7 @@ def _cached_polylines(iges: IgesFile, curves: list[NurbsCurve], tolerance: float
 
     A polyline depends only on its curve and the tolerance, so a curve shared by
     several faces (a B-rep edge, a face placed twice) or discretized ahead by
-    :func:`discretize_model_boundaries` is looked up in :attr:`IgesFile.decoded`
+    :func:`prepare_boundaries` is looked up in :attr:`IgesFile.decoded`
     (keyed by the curve object, which that memo keeps alive); the others are
     discretized together (:func:`_discretize_model_curve`).
     """
@@ -116,18 +116,25 @@ def _cached_polylines(iges: IgesFile, curves: list[NurbsCurve], tolerance: float
     return out
 
 
-def _model_boundary_calls(iges: IgesFile, ref: FaceRef) -> tuple[int, list[list[tuple[int, bool]]]]:
-    """The surface DE of a face and the model-space boundary curves :func:`build_face` projects.
+def _model_boundary_calls(
+    iges: IgesFile, ref: FaceRef
+) -> tuple[int, list[list[tuple[int, bool]]], list[tuple[int, int]], list[int]]:
+    """The surface DE of a face, the model-space boundary curves :func:`build_face` projects,
+    the 142 curves whose model-space curve it projects only if the parameter-space one
+    disagrees, and the parameter-space curves it discretizes.
 
     One list of ``(curve DE, reversed)`` per projection call, in the order the call
     stacks their polylines: a 510 loop's edges; a 142 curve on a surface whose
     model-space curve is taken first (the choice of :func:`_curve_on_surface_pieces`);
     each edge of a 141 boundary whose parameter-space curves are not tried first.
-    Parameter curves that fail or disagree and fall back to the model-space ones are
-    left to the face.
+    The checks are ``(BPTR, CPTR)`` pairs, the parameter-space curves DE numbers
+    (142 BPTRs, 141 parameter curves); 141 parameter curves that fail and fall back
+    to the model-space ones are left to the face.
     """
     p = iges.parameters.get(ref.entity, ())
     calls: list[list[tuple[int, bool]]] = []
+    checks: list[tuple[int, int]] = []
+    params: list[int] = []
     surf_de = 0
     if ref.entity_type == 510:
         surf_de = _int(p[0])
@@ -146,6 +153,10 @@ def _model_boundary_calls(iges: IgesFile, ref: FaceRef) -> tuple[int, list[list[
             use_param = bptr > 0 and (prefer or cptr <= 0) and pref != 2 or (cptr <= 0 and bptr > 0)
             if not use_param and cptr > 0:
                 calls.append([(cptr, False)])
+            elif use_param:
+                params.append(bptr)
+                if cptr > 0 and pref != 1:
+                    checks.append((bptr, cptr))
     elif ref.entity_type == 143:
         surf_de = _int(p[1])
         entry = iges.entries.get(surf_de)
@@ -157,22 +168,67 @@ def _model_boundary_calls(iges: IgesFile, ref: FaceRef) -> tuple[int, list[list[
                 crv, sense, m = _int(b[k]), _int(b[k + 1], 1), _int(b[k + 2])
                 if not (btype == 1 and prefer and m > 0):
                     calls.append([(crv, sense == 2)])
+                else:
+                    params.extend(_int(x) for x in b[k + 3 : k + 3 + m])
                 k += 3 + m
-    return surf_de, calls
+    return surf_de, calls, checks, params
 
 
-def _boundary_calls(iges: IgesFile, refs: list[FaceRef]) -> list[tuple[int, list[list[tuple[int, bool]]]]]:
-    """:func:`_model_boundary_calls` of the faces whose entities can be read."""
-    out = []
+def _boundary_calls(iges: IgesFile, refs: list[FaceRef], tolerance: float) -> list[tuple[int, list[list[tuple[int, bool]]]]]:
+    """Per face whose entities can be read: its surface DE and the model-space boundary calls
+    :func:`build_face` makes (:func:`_model_boundary_calls`).
+
+    A 142 curve whose parameter-space curve is checked against the model-space one
+    gets that check here (:func:`_disagrees`, its parameter-space pieces and verdict
+    kept in the file's memo for the face), and its model-space call where they
+    disagree or the parameter-space curve gives no piece.
+    """
+    from scanplan.cad.surfaces import decode_surface as _decode_surface
+
+    faces = []
     for ref in refs:
         try:
-            out.append(_model_boundary_calls(iges, ref))
+            faces.append(_model_boundary_calls(iges, ref))
         except (IndexError, KeyError, TypeError, ScanplanError):
             continue
+    surfaces = {}
+    for surf_de, _, _, params in faces:
+        if params and surf_de not in surfaces:
+            try:
+                surfaces[surf_de] = _decode_surface(iges, surf_de)
+            except ScanplanError:
+                continue
+    _param_pieces_ahead(iges, [(q, surfaces[de]) for de, _, _, params in faces if de in surfaces for q in params], tolerance)
+    out = []
+    for surf_de, calls, checks, _ in faces:
+        if checks and surf_de in surfaces:
+            try:
+                sdef = surfaces[surf_de]
+                for bptr, cptr in checks:
+                    pieces = _param_pieces_kept(iges, bptr, sdef, tolerance)
+                    if not pieces or _disagrees(iges, pieces, bptr, cptr, sdef, tolerance):
+                        calls.append([(cptr, False)])
+            except (IndexError, KeyError, TypeError, ScanplanError):
+                pass  # the face meets the failure itself
+        out.append((surf_de, calls))
     return out
 
 
-def discretize_model_boundaries(iges: IgesFile, refs: list[FaceRef], tolerance: float) -> None:
+def prepare_boundaries(iges: IgesFile, refs: list[FaceRef], tolerance: float) -> None:
+    """Discretize and project ahead, in one batch each, the model-space boundaries of all faces.
+
+    What :func:`build_face` then finds in the file's memo: the polylines
+    (:func:`_discretize_ahead`), their analytic surface parameters
+    (:func:`_project_ahead`) and the checks of parameter-space curves against
+    model-space ones (:func:`_boundary_calls`); every result is the one the face
+    gets alone.
+    """
+    plans = _boundary_calls(iges, refs, tolerance)
+    _discretize_ahead(iges, plans, tolerance)
+    _project_ahead(iges, plans, tolerance)
+
+
+def _discretize_ahead(iges: IgesFile, plans: list, tolerance: float) -> None:
     """Discretize ahead, all in one batch, the model-space boundary curves of all faces.
 
     The adaptive refinement (:func:`scanplan.geometry.discretize.adaptive_parameters_many`)
@@ -184,7 +240,7 @@ def discretize_model_boundaries(iges: IgesFile, refs: list[FaceRef], tolerance: 
     """
     curves: list[NurbsCurve] = []
     seen: set[int] = set()
-    for _, calls in _boundary_calls(iges, refs):
+    for _, calls in plans:
         for de in (de for call in calls for de, _ in call):
             if de in seen:
                 continue
@@ -204,7 +260,7 @@ def _projection_key(sdef, points: np.ndarray) -> tuple:
     return ("analytic parameters", sdef.de, points.tobytes())
 
 
-def project_model_boundaries(iges: IgesFile, refs: list[FaceRef], tolerance: float) -> None:
+def _project_ahead(iges: IgesFile, plans: list, tolerance: float) -> None:
     """Map ahead the model-space boundary polylines of all faces to their surfaces' parameters.
 
     Where a surface's inverse is a Newton projection (B-splines, surfaces built from
@@ -219,7 +275,7 @@ def project_model_boundaries(iges: IgesFile, refs: list[FaceRef], tolerance: flo
 
     memo = iges.decoded
     requests: dict[tuple, tuple[np.ndarray, tuple]] = {}
-    for surf_de, calls in _boundary_calls(iges, refs):
+    for surf_de, calls in plans:
         if not calls:
             continue
         try:
@@ -299,7 +355,7 @@ def _polylines_of(
 def _project_polylines(iges: IgesFile, parts: list[np.ndarray], sdef) -> list[_Piece]:
     """Pieces of model-space polylines, with one projection call for all their points.
 
-    The parameters come from the file's memo where :func:`project_model_boundaries`
+    The parameters come from the file's memo where :func:`prepare_boundaries`
     found them ahead.
     """
     if not parts:
@@ -328,6 +384,80 @@ def _param_pieces(iges: IgesFile, de: int, sdef, tolerance: float, reverse: bool
     return [_Piece(xyz, uv) for xyz, uv in parts]
 
 
+def _param_pieces_kept(iges: IgesFile, de: int, sdef, tolerance: float) -> list[_Piece]:
+    """:func:`_param_pieces` of a parameter-space curve on a surface, computed once per file."""
+    key = ("parameter pieces", de, sdef.de, tolerance)
+    pieces = iges.decoded.get(key)
+    if pieces is None:
+        pieces = iges.decoded[key] = tuple(_param_pieces(iges, de, sdef, tolerance))
+    return list(pieces)
+
+
+def _param_pieces_ahead(iges: IgesFile, requests: list[tuple[int, object]], tolerance: float) -> None:
+    """:func:`_param_pieces` of parameter-space curves on B-spline surfaces of many faces, in one batch.
+
+    ``requests`` are ``(curve DE, surface definition)`` pairs; those on a
+    :class:`~scanplan.cad.surface_defs.BSplineSurfaceDef` (whose points are its
+    B-spline's, its IGES parameters its own) are refined together, every round
+    one evaluation of all their curves (:class:`CurveSet`) and surfaces
+    (:class:`~scanplan.geometry.surface_sets.SurfaceSet`), and kept in the file's
+    memo for :func:`_param_pieces_kept`: each polyline is the one its curve gets
+    alone on its face.  Curves that cannot be read are left to their faces, and a
+    batch that fails leaves them all to their faces.
+    """
+    from scanplan.cad.surface_defs import BSplineSurfaceDef
+    from scanplan.geometry.surface_sets import SurfaceSet
+
+    memo = iges.decoded
+    todo, seen = [], set()
+    for de, sdef in requests:
+        key = ("parameter pieces", de, sdef.de, tolerance)
+        if type(sdef) is not BSplineSurfaceDef or key in memo or key in seen:
+            continue
+        try:
+            curves = decode_curve(iges, de, parametric=True)
+        except ScanplanError:
+            continue
+        seen.add(key)
+        todo.append((key, curves, sdef))
+    flat = [c for _, curves, _ in todo for c in curves]
+    if not flat or len({c.dim for c in flat}) > 1:
+        return
+    batch = CurveSet(tuple(flat))
+    surfaces = SurfaceSet(tuple(sdef.surface for _, _, sdef in todo))
+    face_of = np.repeat(np.arange(len(todo)), [len(curves) for _, curves, _ in todo])
+
+    def to_model(t, owner):
+        uv = _by_curve(batch, t, owner, 2)
+        return surfaces.derivatives(face_of[owner], uv[:, 0], uv[:, 1], 0)[:, 0, 0]
+
+    try:
+        ts = adaptive_parameters_many(to_model, [_breaks(c) for c in flat], tolerance)
+    except GeometryError:
+        return
+    owner = np.repeat(np.arange(len(flat)), [t.size for t in ts])
+    uv = _by_curve(batch, np.concatenate(ts), owner, 2)
+    xyz = surfaces.derivatives(face_of[owner], uv[:, 0], uv[:, 1], 0)[:, 0, 0]
+    cuts = np.cumsum([t.size for t in ts])[:-1]
+    pairs = iter(zip(np.split(xyz, cuts), np.split(uv, cuts)))
+    for key, curves, _ in todo:
+        own = [next(pairs) for _ in curves]
+        memo[key] = tuple(_Piece(p, q) for p, q in own if p.shape[0] >= 2)
+
+
+def _disagrees(iges: IgesFile, pieces: list[_Piece], bptr: int, cptr: int, sdef, tolerance: float) -> bool:
+    """Whether a 142's parameter-space pieces stray from its model-space curve (:func:`_agrees`), once per file."""
+    key = ("disagrees", bptr, cptr, sdef.de, tolerance)
+    verdict = iges.decoded.get(key)
+    if verdict is None:
+        model = decode_curve(iges, cptr)
+        joined = _chain(list(pieces), 10 * tolerance) if len(pieces) > 1 else pieces[0]
+        verdict = iges.decoded[key] = bool(model) and not _agrees(
+            joined.xyz, model, max(50 * tolerance, 1e-6 * _scale(joined.xyz))
+        )
+    return verdict
+
+
 def _curve_on_surface_pieces(iges: IgesFile, de: int, sdef, tolerance: float, prefer_parametric: bool) -> list[_Piece]:
     """Pieces of a 142 curve on a surface (IGES 5.3, 4.32)."""
     entry = iges.entries.get(de)
@@ -338,13 +468,10 @@ def _curve_on_surface_pieces(iges: IgesFile, de: int, sdef, tolerance: float, pr
     use_param = bptr > 0 and (prefer_parametric or cptr <= 0) and pref != 2 or (cptr <= 0 and bptr > 0)
     pieces: list[_Piece] = []
     if use_param:
-        pieces = _param_pieces(iges, bptr, sdef, tolerance)
-        if cptr > 0 and pieces and pref != 1:
-            # unless the file prefers it, check the parameter-space curve against the model-space one
-            model = decode_curve(iges, cptr)
-            joined = _chain(list(pieces), 10 * tolerance) if len(pieces) > 1 else pieces[0]
-            if model and not _agrees(joined.xyz, model, max(50 * tolerance, 1e-6 * _scale(joined.xyz))):
-                pieces = []
+        pieces = _param_pieces_kept(iges, bptr, sdef, tolerance)
+        # unless the file prefers it, check the parameter-space curve against the model-space one
+        if cptr > 0 and pieces and pref != 1 and _disagrees(iges, pieces, bptr, cptr, sdef, tolerance):
+            pieces = []
     if not pieces:
         if cptr <= 0:
             raise iges.error("curve on surface without a usable model-space or parameter-space curve", entity=de)
@@ -440,11 +567,17 @@ def _boundary_141(iges: IgesFile, de: int, sdef, tolerance: float, prefer_parame
 
 
 def _param_pieces_many(iges: IgesFile, des: list[int], sdef, tolerance: float) -> list[list[_Piece]]:
-    """:func:`_param_pieces` of several parameter-space curve entities, all discretized together."""
-    per_entity = [decode_curve(iges, q, parametric=True) for q in des]
+    """:func:`_param_pieces` of several parameter-space curve entities, all discretized together
+    (those not found in the file's memo, :func:`_param_pieces_kept`)."""
+    memo = iges.decoded
+    kept = [memo.get(("parameter pieces", q, sdef.de, tolerance)) for q in des]
+    per_entity = [decode_curve(iges, q, parametric=True) if k is None else [] for q, k in zip(des, kept)]
     pairs = iter(_discretize_parameter_curve([c for curves in per_entity for c in curves], sdef, tolerance))
     out = []
-    for curves in per_entity:
+    for curves, k in zip(per_entity, kept):
+        if k is not None:
+            out.append(list(k))
+            continue
         own = [next(pairs) for _ in curves]
         out.append([_Piece(xyz, uv) for xyz, uv in own if xyz.shape[0] >= 2])
     return out

@@ -237,7 +237,7 @@ def load_part(path: str | os.PathLike, *, tolerance_mm: float | None = None) -> 
     the reason; the warnings are kept in ``Part.warnings`` and also issued as
     :class:`LoadWarning`.
     """
-    from scanplan.cad.faces import build_face, discretize_model_boundaries, project_model_boundaries
+    from scanplan.cad.faces import build_face, prepare_boundaries
     from scanplan.cad.sections import read_iges
     from scanplan.cad.topology import find_faces
 
@@ -256,8 +256,7 @@ def load_part(path: str | os.PathLike, *, tolerance_mm: float | None = None) -> 
     occurrences: Counter = Counter()
     with _warnings.catch_warnings():
         _warnings.simplefilter("ignore")
-        discretize_model_boundaries(iges, refs, tol_file)
-        project_model_boundaries(iges, refs, tol_file)
+        prepare_boundaries(iges, refs, tol_file)
     for ref in refs:
         try:
             with _warnings.catch_warnings():
