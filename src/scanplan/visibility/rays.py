@@ -6,6 +6,12 @@ float64, and :func:`barycentric_uv` carries a hit's barycentric coordinates to
 the surface parameters stored at the triangle's corners, which seed the exact
 refinement on the face's NURBS surface (``scanplan.accuracy.refine_ray_hits``).
 
+For many rays from few origins (the fans of laser profiles),
+:func:`embree_origins` and :func:`embree_directions` make once the float32
+conversion that ``intersects_first`` makes on every call, and
+:func:`first_triangles` queries Embree with the converted rays: the same
+triangles, without converting each ray's float64 origin.
+
 The tessellation is any object with the interface of ``scanplan.mesh.PartMesh``:
 ``mesh`` (a ``trimesh.Trimesh``) and ``triangle_uv`` (t, 3, 2).
 """
@@ -109,10 +115,8 @@ def first_triangles(caster: Any, origins32: np.ndarray, directions32: np.ndarray
 
 def _scene_of(caster: Any):
     """trimesh's Embree scene wrapper (``origin``, ``scale``, ``scene.run``) behind an intersector, or None."""
-    try:
-        wrap = caster._scene
-        wrap.origin, wrap.scale, wrap.scene.run  # noqa: B018 - the attributes first_triangles relies on
-    except AttributeError:
+    wrap = getattr(caster, "_scene", None)
+    if wrap is None or not all(hasattr(wrap, name) for name in ("origin", "scale", "scene")):
         return None
     return wrap
 
