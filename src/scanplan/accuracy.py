@@ -210,7 +210,7 @@ def ray_newton(
 ):
     """Newton's method for ray-surface hits, components first, with the tangents at the solution.
 
-    Each iteration evaluates ``S, S_u, S_v`` (:func:`scanplan.geometry.nurbs.surface_tangents`)
+    Each iteration evaluates ``S, S_u, S_v`` (:func:`scanplan.geometry.tangents.surface_tangents`)
     at the rays still active; a ray stops as soon as ``|S(u, v) - (o + t d)| < tol_mm``
     there, and the derivatives of that evaluation are returned with it, so that
     its normal needs no further evaluation.  The Newton system
@@ -252,7 +252,7 @@ def ray_newton(
     ua, va, ta = (u, v, t) if full else (u[idx], v[idx], t[idx])
     oa, da = (origins, directions) if full else (origins[:, idx], directions[:, idx])
     tol2 = float(tol_mm) ** 2
-    for _ in range(max_iter + 1):
+    for it in range(max_iter + 1):
         if idx.size == 0:
             break
         ders = surface_tangents(surface, ua, va)
@@ -272,7 +272,7 @@ def ray_newton(
             keep = ~small
             idx, ua, va, ta = idx[keep], ua[keep], va[keep], ta[keep]
             oa, da, ders, r = oa[:, keep], da[:, keep], ders[:, :, keep], r[:, keep]
-        if _ == max_iter:
+        if it == max_iter:
             break
         su, sv = ders[1], ders[2]
         # Cramer's rule on [S_u, S_v, -d] x = -r: det = -(S_u x S_v) . d, and
