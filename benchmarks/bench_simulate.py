@@ -118,7 +118,8 @@ def main() -> None:
         "and located on their triangles in float64), refine (Newton on the exact NURBS, `scanplan.accuracy.ray_newton`: "
         "1 evaluation of S, S_u, S_v per hit on a plane, 2 on a bilinear patch, about 3 on a bicubic one; trims, "
         "neighbouring faces and the normals from the last evaluation's tangents), measure (equations 3 to 8), output "
-        "(noise, the cloud)."
+        "(noise, the cloud). On a machine shared with other jobs the times and the raw rate vary between runs "
+        "(the raw rate by up to a factor 2): compare the columns of one run."
     )
     print("\n".join(table))
     write_section("bench_simulate", "\n".join(table), notes)
