@@ -237,9 +237,10 @@ def test_trims_holes_and_the_face_below(nrcc):
     assert np.all(np.abs(cross[:, :2]) <= 10.0 + 1e-9)
 
 
-def test_points_come_in_ray_order_whatever_the_block_size(nrcc):
+def test_points_come_in_ray_order_whatever_the_blocks_and_threads(nrcc):
     """Faces interleave along each profile (a plate with a hole over a floor); points are listed by
-    viewpoint, profile and ray, and blocks of any size give the same points, normals and noise."""
+    viewpoint, profile and ray, and blocks of any size, in one thread or several, give the same
+    points, normals and noise."""
     hole = np.array([[0.4, 0.4], [0.4, 0.6], [0.6, 0.6], [0.6, 0.4]])
     top = z_plane_face(1, size=(100.0, 100.0), origin=(-50.0, -50.0))
     top = FakeFace(1, top.surface, TrimmedDomain(np.array([[0, 0], [1, 0], [1, 1], [0, 1.0]]), (hole,)))
@@ -249,16 +250,19 @@ def test_points_come_in_ray_order_whatever_the_block_size(nrcc):
     mesh = tessellate_faces([(f.id, f.surface, f.domain) for f in (top, floor)], 1.0)
     poses = np.array([pose(0.0, 0.0, 195.0), pose(3.0, -2.0, 200.0, psi=30.0)])
     run = [simulate_scans(nrcc, poses, np.array([[-15.0, 15.0], [-8.0, 8.0]]), [top, floor], mesh, seed=5,
-                          options=SimulationOptions(n_rays=256, chunk_rays=chunk)) for chunk in (1 << 19, 1024)]
-    one, many = run
+                          options=SimulationOptions(n_rays=256, chunk_rays=chunk, threads=threads))
+           for chunk, threads in ((1 << 19, 1), (1024, 1), (1024, 3))]
+    one = run[0]
     key = np.lexsort((one.ray, one.profile, one.viewpoint))
     np.testing.assert_array_equal(key, np.arange(key.size))
     face = one.cloud.face_id
     assert np.any(np.diff(face[one.viewpoint == 0]) != 0)  # the faces alternate along the rows
-    for name in ("viewpoint", "profile", "ray", "exact_mm", "normals", "noise_mm"):
-        np.testing.assert_array_equal(getattr(many, name), getattr(one, name), err_msg=name)
-    np.testing.assert_array_equal(many.cloud.points_mm, one.cloud.points_mm)
-    assert (many.rays_hit, many.rays_dropped, many.rays_rejected) == (one.rays_hit, one.rays_dropped, one.rays_rejected)
+    for many in run[1:]:  # blocks of 4 profiles, one thread and three
+        for name in ("viewpoint", "profile", "ray", "exact_mm", "normals", "noise_mm"):
+            np.testing.assert_array_equal(getattr(many, name), getattr(one, name), err_msg=name)
+        np.testing.assert_array_equal(many.cloud.points_mm, one.cloud.points_mm)
+        assert (many.rays_hit, many.rays_dropped, many.rays_rejected) == (one.rays_hit, one.rays_dropped,
+                                                                          one.rays_rejected)
 
 
 @pytest.fixture(scope="module")
@@ -388,3 +392,5 @@ def test_options_are_validated():
         SimulationOptions(n_rays=0)
     with pytest.raises(PlanningError, match="max_incidence_deg"):
         SimulationOptions(max_incidence_deg=95.0)
+    with pytest.raises(PlanningError, match="threads"):
+        SimulationOptions(threads=0)

@@ -83,6 +83,10 @@ class SimulationOptions:
         the exact surfaces whatever it is.
     chunk_rays : int
         Rays cast and refined per block (memory: 7 words a ray, about 40 doubles a ray that hits).
+    threads : int
+        Blocks processed at once, each in a thread of its own (Embree's queries
+        and numpy's array loops release the interpreter lock). The results do
+        not depend on it.
     """
 
     profile_spacing_mm: float | None = None
@@ -91,6 +95,7 @@ class SimulationOptions:
     max_incidence_deg: float | None = None
     mesh_tolerance_mm: float | None = None
     chunk_rays: int = 1 << 19
+    threads: int = 1
 
     def __post_init__(self) -> None:
         for name in ("profile_spacing_mm", "max_incidence_deg", "mesh_tolerance_mm"):
@@ -100,7 +105,7 @@ class SimulationOptions:
                 raise PlanningError(f"SimulationOptions.{name}: expected a number > 0, got {value!r}")
         if self.max_incidence_deg is not None and self.max_incidence_deg >= 90:
             raise PlanningError(f"SimulationOptions.max_incidence_deg: expected < 90, got {self.max_incidence_deg}")
-        for name, low in (("n_rays", 1), ("chunk_rays", 1024)):
+        for name, low in (("n_rays", 1), ("chunk_rays", 1024), ("threads", 1)):
             value = getattr(self, name)
             if value is None and name == "n_rays":
                 continue
@@ -149,7 +154,8 @@ class ScanSimulation:
         their triangles in float64, seed parameters), ``refine`` (Newton on the
         exact surfaces, trims, neighbouring faces, normals), ``measure``
         (equations 3 to 8, depth of field and incidence limits) and ``output``
-        (noise and the cloud).
+        (noise and the cloud). With several threads the times of the stages
+        run in blocks are added over the threads.
     """
 
     cloud: PointCloud
@@ -515,15 +521,17 @@ def simulate_scans(
     per_chunk = max(1, opts.chunk_rays // n_rays)
     out = _Outputs(max(4 * per_chunk * n_rays, _OUTPUT_ROWS), jobs_vp.size * n_rays)
     counts = np.zeros(3, dtype=np.int64)
-    tic = time.perf_counter()
-    stages["setup"] = tic - clock
-    for start in range(0, jobs_vp.size, per_chunk):
+
+    def block(start: int):
+        """Cast, refine and measure the profiles ``start .. start + per_chunk``."""
+        times = dict.fromkeys(("rays", "embree", "mesh", "refine", "measure"), 0.0)
+        tic = time.perf_counter()
         jv = jobs_vp[start:start + per_chunk]
         o32 = np.repeat(centres32[start:start + per_chunk], n_rays, axis=0)
         d32 = fan32[jv].reshape(-1, 3)
-        tic = _lap(stages, "rays", tic)
+        tic = _lap(times, "rays", tic)
         tri = first_triangles(refiner.caster, o32, d32)
-        tic = _lap(stages, "embree", tic)
+        tic = _lap(times, "embree", tic)
         hit = np.flatnonzero(tri >= 0)
         # hits grouped by face, in ray order within each
         by_face = np.argsort(refiner.tri_rank[tri[hit]], kind="stable")
@@ -536,14 +544,36 @@ def simulate_scans(
         o = centre_rows.take(row, axis=1)
         d = fan_rows.take(vp * n_rays + ray, axis=1)
         t_mesh, u0, v0 = refiner.mesh_hits(tri, o, d)
-        tic = _lap(stages, "mesh", tic)
+        tic = _lap(times, "mesh", tic)
         fid, u, v, t, normals, ok = refiner.refine(o, d, tri, fid, t_mesh, u0, v0)
-        tic = _lap(stages, "refine", tic)
-        counts[0] += hit.size
-        counts[1] += np.count_nonzero(~ok)
-        counts[2] += np.count_nonzero(ok) - _measure_block(sensor, o, d, frame_rows, vp, t, normals, ok, limits, out,
-                                                            fid, row, ray, hit, o32.shape[0])
-        tic = _lap(stages, "measure", tic)
+        tic = _lap(times, "refine", tic)
+        values = _measure_block(sensor, o, d, frame_rows, vp, t, normals, ok, limits, fid, row, ray, hit, o32.shape[0])
+        n_ok = int(np.count_nonzero(ok))
+        _lap(times, "measure", tic)
+        return values, (hit.size, hit.size - n_ok, n_ok - values["d"].size), times
+
+    starts = range(0, jobs_vp.size, per_chunk)
+    stages["setup"] = time.perf_counter() - clock
+
+    def collect(results) -> None:
+        for values, block_counts, times in results:
+            tic = time.perf_counter()
+            out.add(**values)
+            counts[:] += block_counts
+            for name, value in times.items():
+                stages[name] += value
+            _lap(stages, "output", tic)
+
+    if opts.threads > 1 and len(starts) > 1:
+        from concurrent.futures import ThreadPoolExecutor
+
+        # Embree's scene is committed by its first query: make it before the threads share it
+        first_triangles(refiner.caster, centres32[:1], fan32[0, :1])
+        with ThreadPoolExecutor(max_workers=opts.threads) as pool:
+            collect(pool.map(block, starts))
+    else:
+        collect(map(block, starts))
+    tic = time.perf_counter()
     data = out.finish()
     n = data["d"].size
     noise = rng.standard_normal(n) * data["sigma"] if opts.noise else np.zeros(n)
@@ -616,9 +646,8 @@ class _Outputs:
         return self.arrays
 
 
-def _measure_block(sensor, o, b, frame_rows, vp, t, normals, ok, limits, out: _Outputs, fid, row, ray, hit,
-                   n_cast) -> int:
-    """Measurement geometry of exact hits (components first); writes the measurable ones to ``out``.
+def _measure_block(sensor, o, b, frame_rows, vp, t, normals, ok, limits, fid, row, ray, hit, n_cast) -> dict:
+    """Measurement geometry of exact hits (components first): the rows of :class:`_Outputs` of the measurable ones.
 
     The hits may come in any order; they are written in the order of ``hit``,
     their index among the ``n_cast`` rays of the block.
@@ -627,7 +656,6 @@ def _measure_block(sensor, o, b, frame_rows, vp, t, normals, ok, limits, out: _O
     margin of rounding: the range ``d`` of equation 3 is ``|t b|`` with ``b``
     unit) are measured; ``frame_rows`` (9, v) holds each viewpoint's frame
     ``R[i, j]`` in row ``3 i + j`` (axis ``j`` in rows ``j, j + 3, j + 6``).
-    Returns how many were measurable.
     """
     slack = 1e-9 * sensor.standoff_max_mm
     sel = np.flatnonzero(ok & (t >= sensor.standoff_min_mm - slack) & (t <= sensor.standoff_max_mm + slack))
@@ -652,9 +680,8 @@ def _measure_block(sensor, o, b, frame_rows, vp, t, normals, ok, limits, out: _O
     slot[hit[sel[got]]] = np.arange(got.size)
     got = got[slot[slot >= 0]]  # in ray order
     rows = sel[got]
-    out.add(exact=pts[:, got], normal=normals[:, got], sigma=np.sqrt((vd + va + vb)[got]), d=geo.d[got],
-            alpha=alpha[got], beta=beta[got], face=fid[rows], row=row[rows], ray=ray[rows])
-    return got.size
+    return dict(exact=pts[:, got], normal=normals[:, got], sigma=np.sqrt((vd + va + vb)[got]), d=geo.d[got],
+                alpha=alpha[got], beta=beta[got], face=fid[rows], row=row[rows], ray=ray[rows])
 
 
 def _plan_arrays(plan) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
