@@ -364,10 +364,14 @@ def _decode_entity(iges: IgesFile, de: int, stack: tuple[int, ...]) -> IgesCurve
     except GeometryError as exc:
         raise iges.error(f"entity type {t}: {exc}", entity=de) from exc
     matrix = entity_transform(iges, de)
-    if np.array_equal(matrix, np.eye(4)):
+    if np.array_equal(matrix, _IDENTITY):
         return local
     moved = tuple(_transformed(c, matrix) for c in local.pieces)
     return IgesCurve(de, t, moved, local.breaks, local.maps)
+
+
+_IDENTITY = np.eye(4)
+_IDENTITY.setflags(write=False)
 
 
 def _transformed(curve: NurbsCurve, matrix: np.ndarray) -> NurbsCurve:

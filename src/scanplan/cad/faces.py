@@ -199,6 +199,7 @@ def _boundary_calls(iges: IgesFile, refs: list[FaceRef], tolerance: float) -> li
             except ScanplanError:
                 continue
     _param_pieces_ahead(iges, [(q, surfaces[de]) for de, _, _, params in faces if de in surfaces for q in params], tolerance)
+    _dense_samples_ahead(iges, [cptr for de, _, checks, _ in faces if de in surfaces for _, cptr in checks])
     out = []
     for surf_de, calls, checks, _ in faces:
         if checks and surf_de in surfaces:
@@ -452,8 +453,9 @@ def _disagrees(iges: IgesFile, pieces: list[_Piece], bptr: int, cptr: int, sdef,
     if verdict is None:
         model = decode_curve(iges, cptr)
         joined = _chain(list(pieces), 10 * tolerance) if len(pieces) > 1 else pieces[0]
+        samples = iges.decoded.get(("dense samples", cptr))
         verdict = iges.decoded[key] = bool(model) and not _agrees(
-            joined.xyz, model, max(50 * tolerance, 1e-6 * _scale(joined.xyz))
+            joined.xyz, model, max(50 * tolerance, 1e-6 * _scale(joined.xyz)), model=samples
         )
     return verdict
 
@@ -483,32 +485,73 @@ def _scale(points: np.ndarray) -> float:
     return float(np.linalg.norm(points.max(axis=0) - points.min(axis=0))) + 1e-300
 
 
-def _agrees(polyline: np.ndarray, curves: list[NurbsCurve], tol: float, probes: int = 9) -> bool:
-    """Whether a polyline (from a parameter-space curve) follows model-space curves.
+_SPAN_FRACTIONS = np.linspace(0, 1, 32, endpoint=False)  # 32 samples a knot span in _agrees
+_BRUTE_NEAREST = 20_000  # dense samples up to which nearest ones are found by comparing all distances
 
-    The curves are sampled densely per knot span (32 points a span); probe
-    vertices of the polyline must lie within ``tol`` of that sampled polyline
-    (exact point-segment distances), and its end points within ``tol`` of the
-    polyline's ends, either way round.
-    """
-    from scipy.spatial import cKDTree
 
-    params = []
-    for c in curves:
-        t0, t1 = c.domain
-        knots = np.unique(np.concatenate([[t0], c.knots[(c.knots > t0) & (c.knots < t1)], [t1]]))
-        t = (knots[:-1, None] + np.diff(knots)[:, None] * np.linspace(0, 1, 32, endpoint=False)[None]).ravel()
-        params.append(np.append(t, t1))
+def _dense_parameters(c: NurbsCurve) -> np.ndarray:
+    """32 even parameters a knot span over a curve's domain, and its end."""
+    t0, t1 = c.domain
+    knots = np.unique(np.concatenate([[t0], c.knots[(c.knots > t0) & (c.knots < t1)], [t1]]))
+    t = (knots[:-1, None] + np.diff(knots)[:, None] * _SPAN_FRACTIONS[None]).ravel()
+    return np.append(t, t1)
+
+
+def _dense_samples(curves: list[NurbsCurve]) -> np.ndarray:
+    """The dense samples of model-space curves that :func:`_agrees` compares against, in order."""
+    params = [_dense_parameters(c) for c in curves]
     if len({c.dim for c in curves}) == 1:  # all curves' samples in one evaluation
         owner = np.repeat(np.arange(len(curves)), [t.size for t in params])
-        model = curve_points_many(curves, owner, np.concatenate(params))
-    else:
-        model = np.vstack([curve_points(c, t) for c, t in zip(curves, params)])
+        return curve_points_many(curves, owner, np.concatenate(params))
+    return np.vstack([curve_points(c, t) for c, t in zip(curves, params)])
+
+
+def _dense_samples_ahead(iges: IgesFile, entities: list[int]) -> None:
+    """:func:`_dense_samples` of several model-space curve entities in one evaluation, kept in the memo."""
+    memo = iges.decoded
+    todo = []
+    for de in dict.fromkeys(entities):
+        if ("dense samples", de) in memo:
+            continue
+        try:
+            curves = decode_curve(iges, de)
+        except ScanplanError:
+            continue
+        if curves and all(c.dim == 3 for c in curves):
+            todo.append((de, curves, [_dense_parameters(c) for c in curves]))
+    if not todo:
+        return
+    flat = [c for _, curves, _ in todo for c in curves]
+    params = [t for _, _, ts in todo for t in ts]
+    owner = np.repeat(np.arange(len(flat)), [t.size for t in params])
+    samples = CurveSet(tuple(flat)).points(owner, np.concatenate(params))
+    cuts = np.cumsum([sum(t.size for t in ts) for _, _, ts in todo])[:-1]
+    for (de, _, _), model in zip(todo, np.split(samples, cuts)):
+        memo[("dense samples", de)] = model
+
+
+def _agrees(
+    polyline: np.ndarray, curves: list[NurbsCurve], tol: float, probes: int = 9, model: np.ndarray | None = None
+) -> bool:
+    """Whether a polyline (from a parameter-space curve) follows model-space curves.
+
+    The curves are sampled densely per knot span (32 points a span, ``model`` when
+    given: :func:`_dense_samples`); probe vertices of the polyline must lie within
+    ``tol`` of that sampled polyline (exact point-segment distances), and its end
+    points within ``tol`` of the polyline's ends, either way round.
+    """
+    if model is None:
+        model = _dense_samples(curves)
     if not np.all(np.isfinite(model)):
         return False
     idx = np.unique(np.linspace(0, polyline.shape[0] - 1, probes).round().astype(int))
     q = polyline[idx]
-    _, near = cKDTree(model).query(q)
+    if model.shape[0] <= _BRUTE_NEAREST:
+        near = np.argmin(np.sum((q[:, None, :] - model[None, :, :]) ** 2, axis=2), axis=1)
+    else:
+        from scipy.spatial import cKDTree
+
+        _, near = cKDTree(model).query(q)
     best = np.full(q.shape[0], np.inf)
     for k in (-1, 0):
         a = np.clip(near + k, 0, model.shape[0] - 2)

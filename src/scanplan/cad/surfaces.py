@@ -89,6 +89,17 @@ def decode_surface(iges: IgesFile, de: int) -> SurfaceDef:
     IgesError
         For a malformed entity.
     """
+    memo = iges.decoded
+    kept = memo.get(("surface", de))
+    if kept is not None:  # decoded once per file (failures are raised again, from scratch)
+        return kept
+    sdef = _decode_surface(iges, de)
+    memo[("surface", de)] = sdef
+    return sdef
+
+
+def _decode_surface(iges: IgesFile, de: int) -> SurfaceDef:
+    """:func:`decode_surface` without the memo."""
     entry = iges.entries.get(de)
     if entry is None:
         raise iges.error(f"surface pointer {de} names no directory entry")

@@ -134,6 +134,29 @@ def entity_transform(iges: IgesFile, de: int) -> np.ndarray:
         non-124 entity, or the chain runs in a cycle (the error names the entity
         whose chain it is and the DE where the cycle closes).
     """
+    kept = iges.decoded.get(("transform", de))
+    if kept is None:  # the chain is composed once per entity; failures are raised again, from scratch
+        failure = None
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            try:
+                matrix = _entity_transform(iges, de)
+            except Exception as exc:  # raised again below, after the warnings
+                failure = exc
+        notes = tuple((w.message, w.category) for w in caught)
+        if failure is not None:
+            for message, category in notes:
+                warnings.warn(message, category, stacklevel=2)
+            raise failure
+        kept = iges.decoded[("transform", de)] = (matrix, notes)
+    matrix, notes = kept
+    for message, category in notes:  # the warnings of the first composition, on every call
+        warnings.warn(message, category, stacklevel=2)
+    return matrix.copy()
+
+
+def _entity_transform(iges: IgesFile, de: int) -> np.ndarray:
+    """:func:`entity_transform` without the memo."""
     entry = iges.entries.get(de)
     if entry is None:
         raise iges.error(f"no directory entry {de}")
