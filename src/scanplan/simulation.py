@@ -82,7 +82,8 @@ class SimulationOptions:
         given; ``1e-3`` of the part's diagonal by default. Hits are refined on
         the exact surfaces whatever it is.
     chunk_rays : int
-        Rays cast and refined per block (memory: 7 words a ray, about 40 doubles a ray that hits).
+        Rays cast and refined per block (memory: 7 words a ray, about 40 doubles a ray that hits); blocks of
+        a few megabytes of hits stay in the processor's cache better than larger ones.
     threads : int
         Blocks processed at once, each in a thread of its own (Embree's queries
         and numpy's array loops release the interpreter lock). The results do
@@ -94,7 +95,7 @@ class SimulationOptions:
     noise: bool = True
     max_incidence_deg: float | None = None
     mesh_tolerance_mm: float | None = None
-    chunk_rays: int = 1 << 19
+    chunk_rays: int = 1 << 18
     threads: int = 1
 
     def __post_init__(self) -> None:
