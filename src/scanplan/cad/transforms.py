@@ -134,6 +134,9 @@ def entity_transform(iges: IgesFile, de: int) -> np.ndarray:
         non-124 entity, or the chain runs in a cycle (the error names the entity
         whose chain it is and the DE where the cycle closes).
     """
+    entry = iges.entries.get(de)
+    if entry is not None and entry.entity_type != 124 and not entry.transform:
+        return np.eye(4)  # no chain to follow
     kept = iges.decoded.get(("transform", de))
     if kept is None:  # the chain is composed once per entity; failures are raised again, from scratch
         failure = None
