@@ -681,9 +681,11 @@ def _parse_parameters(entries: dict[int, DirectoryEntry], lines: list[str],
                 notes.add("line-count", f"DE {number}'s parameter record runs past its "
                                         f"{entry.parameter_line_count} lines")
                 stop = more
-        pointer = "%8d" % number  # columns 65-72 as writers fill them
+        pointer = "%8d" % number  # columns 65-72 as writers fill them: blank or zero padded
+        padded = " %07d" % number
         for offset, line in enumerate(lines[begin:stop]):
-            if line[_P_WIDTH:72] != pointer and _back_pointer(line) != number:
+            field = line[_P_WIDTH:72]
+            if field != pointer and field != padded and _back_pointer(line) != number:
                 notes.add("back-pointer", f"line {first_line + begin + offset}: columns "
                                           f"66-72 {line[65:72]!r} do not point back to "
                                           f"DE {number}")
