@@ -68,6 +68,30 @@ def test_common_area_restricts_both_plans_to_what_both_cover(part):
         d = outcome.evaluation.projection.distance_mm
         assert common[f"{name}_mean_mm"] == pytest.approx(float(d[both[outcome.sample]].mean()))
     # the plan against itself: the same points, ratio one
-    same = compare(part, SENSOR, seed=0, strategy=result.strategy.plan, baseline=result.strategy.plan)
+    same = compare(part, SENSOR, seed=0, strategy=result.strategy.plan, baseline=result.strategy.plan, best_views=False,
+                   floor_samples=0)
     assert same.to_json()["common_area"]["ratio"] == pytest.approx(1.0)
     assert np.array_equal(same.strategy.covered, same.baseline.covered)
+
+
+def test_the_floor_lies_under_both_plans(part):
+    """The accuracy floor (an expectation, from ray casting alone) against both simulated plans per unit area."""
+    import math
+
+    result = compare(part, SENSOR, seed=0)
+    f = result.to_json()["floor"]
+    for name in ("strategy", "baseline"):
+        # each covered sample's measured distance is one draw of |noise| cos(theta): its mean over thousands of
+        # samples stays above the least expectation any pose gives them, up to the sampling noise
+        assert f[name]["floor_mm"] <= f[name]["area_mean_mm"] * 1.01
+    # the baseline sees the cube's flat faces, all open along their normals: the floor there is the sensor's
+    # optimum, sqrt(2 / pi) sigma(d*, 0, 0)
+    a2, a1, a0 = SENSOR.var_d
+    d = SENSOR.best_standoff_mm
+    best = math.sqrt(2 / math.pi) * math.sqrt((a2 * d + a1) * d + a0 + SENSOR.var_alpha[0] + SENSOR.var_beta[0])
+    assert f["baseline"]["floor_mm"] == pytest.approx(best, rel=2e-3)
+    # the bore walls are seen only obliquely: the strategy, which measures them, has a higher floor
+    assert f["strategy"]["floor_mm"] > f["baseline"]["floor_mm"] * 1.02
+    assert f["ratio_floor"] == pytest.approx(f["strategy"]["floor_mm"] / f["baseline"]["area_mean_mm"])
+    # the baseline thinned to its best views is reported beside its own mean
+    assert result.to_json()["baseline_best_views"]["points"] <= result.baseline.summary()["points_kept"]

@@ -4,8 +4,12 @@ Each plan is put in execution order first (:func:`scanplan.ordering.order_plan`:
 the ordering QP, rounding and local search over its trajectories), then
 simulated with the sensor's noise (:func:`scanplan.simulation.simulate_plan`),
 each trajectory's points are kept on the face it was planned for
-(:func:`scanplan.evaluation.select_points`, the paper's Figure 13), and the kept
+(:func:`scanplan.evaluation.select_points`, the paper's Figure 13) and, where the
+strategy's trajectories overlap, only those of the trajectory predicted to
+measure each cell best (:func:`scanplan.evaluation.best_view_points`); the kept
 points are evaluated against the exact model (:func:`scanplan.evaluation.evaluate`).
+The baseline keeps every point, as an operator would; its mean thinned the same
+way is reported beside it (``baseline_best_views``).
 The estimated scan time is the ordered tour's: scanning moves at
 ``scan_speed_mm_s`` plus the moves between scans at ``travel_speed_mm_s``.
 
@@ -28,7 +32,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from scanplan.errors import ScanplanError
-from scanplan.evaluation import Evaluation, EvaluationOptions, ModelIndex, coverage, evaluate, model_index, select_points
+from scanplan.evaluation import (Evaluation, EvaluationOptions, ModelIndex, best_view_points, coverage, evaluate,
+                                 model_index, select_points)
 
 __all__ = ["PlanOutcome", "Comparison", "carry_out", "compare"]
 
@@ -107,6 +112,7 @@ class Comparison:
     floor: Any = None
     floor_samples: np.ndarray | None = None
     index: ModelIndex | None = None
+    baseline_thinned: dict | None = None
 
     @property
     def ratio(self) -> float | None:
@@ -184,11 +190,14 @@ class Comparison:
         floor = self.against_floor()
         if floor is not None:
             out["floor"] = floor
+        if self.baseline_thinned is not None:
+            out["baseline_best_views"] = self.baseline_thinned
         return out
 
 
 def carry_out(plan, part, sensor, *, part_mesh, index: ModelIndex, seed: int = 0, order: bool = True,
-              simulation_options=None, evaluation_options: EvaluationOptions | None = None) -> PlanOutcome:
+              best_views: bool = False, simulation_options=None,
+              evaluation_options: EvaluationOptions | None = None) -> PlanOutcome:
     """Order a plan, simulate it, keep each trajectory's surface of interest, evaluate and time it.
 
     Parameters
@@ -204,6 +213,9 @@ def carry_out(plan, part, sensor, *, part_mesh, index: ModelIndex, seed: int = 0
         Put the plan in execution order first (:func:`scanplan.ordering.order_plan`);
         a plan that already carries a sequence is kept as it is. Without, the
         viewpoints are carried out in the order the plan gives.
+    best_views : bool
+        Where the plan's trajectories overlap, keep in each cell only the points of
+        the one predicted to measure it best (:func:`scanplan.evaluation.best_view_points`).
     simulation_options, evaluation_options
         As for :func:`scanplan.simulation.simulate_plan` and :func:`scanplan.evaluation.evaluate`.
 
@@ -219,6 +231,8 @@ def carry_out(plan, part, sensor, *, part_mesh, index: ModelIndex, seed: int = 0
         plan = order_plan(plan, sensor)
     sim = simulate_plan(plan, part, sensor, seed, options=simulation_options, part_mesh=part_mesh)
     kept = select_points(sim.cloud, plan, part_mesh)
+    if best_views:
+        kept = best_view_points(sim.cloud, kept)
     cloud = sim.cloud.subset(kept)
     ev = evaluate(cloud, part, index=index, options=evaluation_options)
     seconds = float(plan.sequence["scan_time_s"]) if plan.sequence is not None else scan_time_s(plan, sensor)
@@ -240,6 +254,7 @@ def compare(
     simulation_options=None,
     evaluation_options: EvaluationOptions | None = None,
     floor_samples: int = 50_000,
+    best_views: bool = True,
     progress=None,
 ) -> Comparison:
     """Plan, order, simulate and evaluate a part with the strategy and with the naive baseline.
@@ -262,6 +277,9 @@ def compare(
     floor_samples : int
         Model samples (drawn at random with ``seed``) on which the accuracy floor
         is computed (:meth:`Comparison.against_floor`); 0 for none.
+    best_views : bool
+        Keep, where the strategy's trajectories overlap, the points of the one
+        predicted to measure each cell best (:func:`scanplan.evaluation.best_view_points`).
     progress : callable, optional
         Called with a short description of each stage.
 
@@ -294,13 +312,19 @@ def compare(
     for name, plan in (("strategy", strategy), ("baseline", baseline)):
         note(f"ordering, simulating and evaluating the {name}")
         outcomes.append(carry_out(plan, part, sensor, part_mesh=mesh, index=index, seed=seed, order=order,
-                                  simulation_options=simulation_options, evaluation_options=eopts))
+                                  best_views=best_views and name == "strategy", simulation_options=simulation_options,
+                                  evaluation_options=eopts))
+    # the operator keeps every point; for the record, the baseline thinned the way the strategy's points are
+    base = outcomes[1]
+    thin = best_view_points(base.simulation.cloud, base.kept)
+    thin_ev = evaluate(base.simulation.cloud.subset(thin), part, index=index, options=eopts)
+    thinned = {"mean_mm": thin_ev.overall.mean_mm, "points": int(np.count_nonzero(thin))}
     weights = np.asarray(index.weight_mm2, dtype=float)
     if floor_samples <= 0:
-        return Comparison(*outcomes, weights=weights)
+        return Comparison(*outcomes, weights=weights, baseline_thinned=thinned)
     note("computing the accuracy floor")
     pick, floor = _floor(part, sensor, mesh, tol, index, floor_samples, seed)
-    return Comparison(*outcomes, weights=weights, floor=floor, floor_samples=pick, index=index)
+    return Comparison(*outcomes, weights=weights, floor=floor, floor_samples=pick, index=index, baseline_thinned=thinned)
 
 
 def _floor(part, sensor, mesh, tol: float, index: ModelIndex, count: int, seed: int):

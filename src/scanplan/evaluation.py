@@ -51,6 +51,7 @@ __all__ = [
     "assign_faces",
     "beam_faces",
     "select_points",
+    "best_view_points",
     "evaluate",
 ]
 
@@ -724,3 +725,52 @@ def select_points(cloud: PointCloud, plan, part_mesh: Any, tolerance_mm: float |
         faces = beam_faces(cloud.subset(check), part_mesh, tolerance_mm)
         keep[check] = faces == want[check]
     return keep
+
+
+def best_view_points(cloud: PointCloud, keep: np.ndarray, cell_mm: float = 0.5) -> np.ndarray:
+    """Of the kept points, in each small cell of each face, those of the trajectory predicted to measure it best.
+
+    Where trajectories overlap, a patch of surface is measured more than once,
+    from different poses. The sensor model's sigma of each point (``sigma_mm``:
+    from its pose and the CAD geometry, not from the noise drawn) says which
+    measurement is the better; the points of the trajectory with the least mean
+    sigma in the cell are kept, the others dropped. Cells are cubes of
+    ``cell_mm`` on a grid, taken apart per face hit.
+
+    Parameters
+    ----------
+    cloud : PointCloud
+        With ``face_id``, ``trajectory_id`` and ``sigma_mm``.
+    keep : (n,) bool
+        Points to choose among (the per-surface selection, :func:`select_points`).
+    cell_mm : float, mm
+
+    Returns
+    -------
+    (n,) bool
+        A subset of ``keep``.
+    """
+    keep = np.asarray(keep, dtype=bool)
+    if keep.shape != (len(cloud),):
+        raise ScanplanError(f"best_view_points: keep: expected ({len(cloud)},), got {keep.shape}")
+    if cloud.face_id is None or cloud.trajectory_id is None or cloud.sigma_mm is None \
+            or not np.all(np.isfinite(cloud.sigma_mm[keep])):
+        raise ScanplanError("best_view_points: the cloud needs face_id, trajectory_id and a finite sigma_mm per kept point")
+    if not (np.isfinite(cell_mm) and cell_mm > 0):
+        raise ScanplanError(f"best_view_points: cell_mm: expected > 0, got {cell_mm}")
+    idx = np.flatnonzero(keep)
+    out = np.zeros_like(keep)
+    if idx.size == 0:
+        return out
+    cell = np.floor(cloud.points_mm[idx] / cell_mm).astype(np.int64)
+    _, group = np.unique(np.column_stack([cloud.face_id[idx], cell]), axis=0, return_inverse=True)
+    pairs, inv = np.unique(np.column_stack([group.reshape(-1), cloud.trajectory_id[idx]]), axis=0, return_inverse=True)
+    inv = inv.reshape(-1)
+    mean = np.bincount(inv, cloud.sigma_mm[idx]) / np.bincount(inv)
+    order = np.lexsort((pairs[:, 1], mean, pairs[:, 0]))
+    first = np.r_[True, pairs[order[1:], 0] != pairs[order[:-1], 0]]
+    best = np.zeros(pairs.shape[0], dtype=bool)
+    best[order[first]] = True
+    out[idx[best[inv]]] = True
+    return out
+

@@ -117,8 +117,52 @@ def _around(best: np.ndarray, step_rad: float, k: int) -> np.ndarray:
     return d / np.linalg.norm(d, axis=2, keepdims=True)
 
 
-def accuracy_floor(scene: Scene, sensor, points: np.ndarray, normals: np.ndarray, *, directions: int = 256,
-                   refine: int = 5, chunk_rays: int = 1 << 20) -> AccuracyFloor:
+def _starts(sensor, table, theta, h, dirs, count: int, spacing: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Starting lines of the pattern searches: per point, the best spiral line for sigma and for the
+    distance, then the best ones more than two spacings from those already taken (other basins)."""
+    from scanplan.formulations.accuracy_floor import free_standoff_mm
+
+    d = free_standoff_mm(sensor, h)
+    a2, a1, a0 = sensor.var_d
+    var = (a2 * d + a1) * d + a0 + table(theta)
+    sigma = np.where(np.isfinite(var), np.sqrt(np.where(np.isfinite(var), var, 0.0)), np.inf)
+    rows = np.arange(theta.shape[0])
+    near = math.cos(2.0 * spacing)
+    out, costs = [], [sigma.copy(), sigma * np.cos(np.radians(theta))]
+    for _ in range(count):
+        picked = []
+        for c in costs:
+            u = dirs[rows, np.argmin(c, axis=1)]
+            c[np.einsum("nmk,nk->nm", dirs, u) > near] = np.inf  # that basin is taken
+            picked.append(u)
+        out.append((picked[0], picked[1]))
+    return out
+
+
+def _pattern(sensor, table, rays, scene, q, nn, top, spacing, refine, u_s, u_d):
+    """The pattern search of section 5 from given lines (for sigma and for the distance)."""
+    rows = np.arange(q.shape[0])
+    th = _angles_deg(np.stack([u_s, u_d], axis=1), nn)
+    h = np.where(th <= top, _free_ranges(rays, scene, sensor, q, np.stack([u_s, u_d], axis=1)), 0.0)
+    sig, dist, _, _ = line_floor(sensor, table, th[:, :1], h[:, :1])
+    _, dist_d, _, _ = line_floor(sensor, table, th[:, 1:], h[:, 1:])
+    s, e, t_d = sig, dist_d, th[:, 1]
+    for level in range(refine):
+        near = np.concatenate([_around(u_s, spacing / 2.0 ** (level + 1), 3),
+                               _around(u_d, spacing / 2.0 ** (level + 1), 3)], axis=1)
+        th2 = _angles_deg(near, nn)
+        h2 = np.where(th2 <= top, _free_ranges(rays, scene, sensor, q, near), 0.0)
+        s2, e2, bs2, bd2 = line_floor(sensor, table, th2, h2)
+        better_s, better_d = s2 < s, e2 < e
+        s, e = np.where(better_s, s2, s), np.where(better_d, e2, e)
+        u_s = np.where(better_s[:, None], near[rows, bs2], u_s)
+        u_d = np.where(better_d[:, None], near[rows, bd2], u_d)
+        t_d = np.where(better_d, th2[rows, bd2], t_d)
+    return s, e, u_s, u_d, t_d
+
+
+def accuracy_floor(scene: Scene, sensor, points: np.ndarray, normals: np.ndarray, *, directions: int = 1024,
+                   refine: int = 5, starts: int = 3, chunk_rays: int = 1 << 20) -> AccuracyFloor:
     """The accuracy floor of surface points among the scene's obstacles (equations 5 and 6).
 
     Parameters
@@ -136,6 +180,8 @@ def accuracy_floor(scene: Scene, sensor, points: np.ndarray, normals: np.ndarray
         Refinement levels (section 5): at each, the 3 x 3 directions about each
         point's best line so far (for sigma and for the distance), their spacing
         half the spiral's at the first level and halved at each; 0 for none.
+    starts : int
+        Pattern searches per point, from its best spiral lines (section 5).
     chunk_rays : int
         Rays per Embree call.
 
@@ -157,27 +203,27 @@ def accuracy_floor(scene: Scene, sensor, points: np.ndarray, normals: np.ndarray
     sigma, dist, theta = np.full(n, np.inf), np.full(n, np.inf), np.full(n, np.nan)
     best_dir = np.full((n, 3), np.nan)
     step = spacing / 2.0 ** refine
-    per = max(1, chunk_rays // (local.shape[0] + 18 * refine))
+    if starts < 1:
+        raise PlanningError(f"accuracy_floor: starts: expected >= 1, got {starts}")
+    per = max(1, chunk_rays // (local.shape[0] + 18 * refine * starts))
     for lo in range(0, n, per):
         sl = slice(lo, min(n, lo + per))
         q, nn = p[sl], nrm[sl]
         a1, a2 = tangent_frames(nn)
         dirs = local[None, :, 0:1] * a1[:, None] + local[None, :, 1:2] * a2[:, None] + local[None, :, 2:3] * nn[:, None]
         th = _angles_deg(dirs, nn)
-        s, e, bs, bd = line_floor(sensor, table, th, _free_ranges(rays, scene, sensor, q, dirs))
+        h = _free_ranges(rays, scene, sensor, q, dirs)
+        s, e, bs, bd = line_floor(sensor, table, th, h)
         rows = np.arange(q.shape[0])
-        u_s, u_d, t_d = dirs[rows, bs], dirs[rows, bd], th[rows, bd]
-        for level in range(refine):
-            near = np.concatenate([_around(u_s, spacing / 2.0 ** (level + 1), 3),
-                                   _around(u_d, spacing / 2.0 ** (level + 1), 3)], axis=1)
-            th2 = _angles_deg(near, nn)
-            h2 = np.where(th2 <= top, _free_ranges(rays, scene, sensor, q, near), 0.0)
-            s2, e2, bs2, bd2 = line_floor(sensor, table, th2, h2)
-            better_s, better_d = s2 < s, e2 < e
-            s, e = np.where(better_s, s2, s), np.where(better_d, e2, e)
-            u_s = np.where(better_s[:, None], near[rows, bs2], u_s)
-            u_d = np.where(better_d[:, None], near[rows, bd2], u_d)
-            t_d = np.where(better_d, th2[rows, bd2], t_d)
+        u_d, t_d = dirs[rows, bd], th[rows, bd]
+        # a pattern search from each of the best few spiral lines: the free set can be a thin sliver
+        # whose best part lies in another basin than the best spiral line's
+        for u0_s, u0_d in _starts(sensor, table, th, h, dirs, starts, spacing):
+            s0, e0, _, u0_d, t0 = _pattern(sensor, table, rays, scene, q, nn, top, spacing, refine, u0_s, u0_d)
+            better_d = e0 < e
+            s, e = np.minimum(s0, s), np.where(better_d, e0, e)
+            u_d = np.where(better_d[:, None], u0_d, u_d)
+            t_d = np.where(better_d, t0, t_d)
         sigma[sl], dist[sl] = s, e
         ok = np.isfinite(e)
         theta[sl] = np.where(ok, t_d, np.nan)

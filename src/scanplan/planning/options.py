@@ -69,6 +69,13 @@ class PlanOptions:
     orient_faces : bool
         Turn faces whose normals point into the material where the file does not
         say which side is outside (:func:`scanplan.visibility.orientation.orient_outward`).
+    polish_rounds : int
+        Rounds of polishing stations per region (:mod:`scanplan.planning.surface`,
+        step 7) on the patches of cells measured more than ``polish_slack`` above
+        their accuracy floor, round ``j`` cutting each patch in ``2^j`` pieces
+        along the laser line; 0 for none.
+    polish_slack : float
+        Share above the floor's sigma that a cell may keep without polishing.
     """
 
     accuracy_sigma_mm: float | None = None
@@ -93,6 +100,8 @@ class PlanOptions:
     gap_rounds: int = 3
     gap_stations: int = 8
     orient_faces: bool = True
+    polish_rounds: int = 3
+    polish_slack: float = 0.05
 
     def __post_init__(self) -> None:
         def positive(name: str, allow_none: bool = False) -> None:
@@ -106,10 +115,11 @@ class PlanOptions:
             positive(name, allow_none=True)
         positive("max_cone_deg")
         positive("clearance_mm")
+        positive("polish_slack")
         for name in ("allow_large", "occlusion", "orient_faces"):
             if not isinstance(getattr(self, name), bool):
                 raise PlanningError(f"PlanOptions.{name}: expected True or False, got {getattr(self, name)!r}")
-        for name in ("cut_rounds", "gap_rounds", "gap_stations"):
+        for name in ("cut_rounds", "gap_rounds", "gap_stations", "polish_rounds"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 raise PlanningError(f"PlanOptions.{name}: expected an integer >= 0, got {value!r}")

@@ -23,7 +23,16 @@ The strategy is that of Prieto et al. (1999), sections 4.2 and 4.3:
    collisions, cells count only where the laser reaches them, hidden cells get no
    pass, and extra stations are laid on the patches the passes leave
    (:mod:`scanplan.planning.occlusion`, ``formulations/occlusion_cuts.md`` 7a);
-7. what still fails is reported as uv regions with a reason.
+7. polish: where cells are measured more than ``polish_slack`` above their
+   accuracy floor (the least sigma any free sight line gives them,
+   :mod:`scanplan.planning.floor`), stations are laid on each such patch, in
+   round ``j`` one per piece of the patch cut into ``2^j`` (across the laser
+   line or along the travel, whichever way the floor changes more), each line's
+   targets taken from its piece alone; the stations that measure some
+   cells best are kept where they lower the region's mean sigma. A line that
+   must see a deep wall from one pose sees its shallow part at a steeper angle
+   than needed; half the line can be seen from a gentler one;
+8. what still fails is reported as uv regions with a reason.
 """
 
 from __future__ import annotations
@@ -413,6 +422,7 @@ def plan_face(face, sensor: Sensor, options: PlanOptions, reach: Reach | None = 
         visible = partial(occlusion.cells_visible, scene, sensor, face.id)
         # cells no sight line within the incidence limits reaches: no pass is laid for them
         hidden_all = occlusion.hidden_cells(scene, sensor, bitmap.points, bitmap.normals)
+    floor_sigma = _floor_sigma(sensor, scene, bitmap) if options.polish_rounds else None
     stations: dict[bytes, tuple] = {}  # a station's solved viewpoint, by its targets (rounds revisit stations)
 
     def station(cells, pts, frame, band_cells, tau_st, pass_key, si, travel_range):
@@ -542,6 +552,37 @@ def plan_face(face, sensor: Sensor, options: PlanOptions, reach: Reach | None = 
                 if trial_share >= fail_share - 1e-12:
                     break
                 fail_share, vps, acc = trial_share, trial_vps, trial
+        if floor_sigma is not None and vps:
+            band = max((vp.pass_key[1] for vp in vps), default=-1)
+            for _polish in range(options.polish_rounds):
+                above = np.isfinite(acc.best_var) & ~hidden
+                above &= np.sqrt(np.where(above, acc.best_var, 0.0)) > (1 + options.polish_slack) * floor_sigma[cells]
+                added = []
+                for patch in _patches(bitmap, cells, above, w)[: options.gap_stations]:
+                    # round j splits the patch into 2^j pieces, across the line or along the travel, whichever way
+                    # its floor changes more: a wall's shallow half need not be seen as steeply as its deep half
+                    axis = _floor_axis(s[patch], tau[patch], floor_sigma[cells[patch]])
+                    for piece in _split_along(axis, 2**_polish, strip):
+                        sub = patch[piece]
+                        band += 1
+                        lo, hi = float(tau[sub].min()), float(tau[sub].max())
+                        vp = station(cells, pts, frame, sub, float(np.median(tau[sub])), (region, band), 0,
+                                     [lo - 0.5 * strip, hi + 0.5 * strip])
+                        if vp is not None:
+                            added.append(vp)
+                if not added:
+                    continue
+                trial, trial_vps = estimate(list(vps) + added, pts, nrm, w, tau)
+                # keep the new stations that measure some cell best
+                used = set(np.unique(trial.best_vp[trial.best_vp >= len(vps)]).tolist())
+                keep = [a for i, a in enumerate(added) if len(vps) + i in used]
+                if not keep:
+                    continue
+                trial, trial_vps = estimate(list(vps) + keep, pts, nrm, w, tau)
+                trial_share = float(w[failing(trial.best_var, hidden)].sum() / w[~hidden].sum())
+                if trial_share > fail_share + 1e-12 or _mean_sigma(trial.best_var, w, acc.best_var) >= _mean_sigma(acc.best_var, w) * (1 - 1e-3):
+                    continue
+                fail_share, vps, acc = trial_share, trial_vps, trial
         goal_met[cells] = fail_share <= 1 - options.coverage_goal
         offset = len(all_vps)
         all_vps.extend(vps)
@@ -565,6 +606,56 @@ def plan_face(face, sensor: Sensor, options: PlanOptions, reach: Reach | None = 
         region_frames=tuple(frames),
         dropped_stations=dropped,
     )
+
+
+def _floor_sigma(sensor: Sensor, scene, bitmap: FaceBitmap) -> np.ndarray:
+    """(n,) the accuracy floor's sigma of the bitmap's cells (``formulations/accuracy_floor.md`` (5)).
+
+    Without a scene nothing is in the way and every cell's floor is the sensor's
+    optimum, at its best stand-off along the normal."""
+    if scene is None:
+        a2, a1, a0 = sensor.var_d
+        d = float(np.clip(sensor.best_standoff_mm, sensor.standoff_min_mm, sensor.standoff_max_mm))
+        best = (a2 * d + a1) * d + a0 + sensor.var_alpha[0] + sensor.var_beta[0]
+        return np.full(bitmap.uv.shape[0], float(np.sqrt(best)))
+    from scanplan.planning.floor import accuracy_floor
+
+    return accuracy_floor(scene, sensor, bitmap.points, bitmap.normals).sigma_mm
+
+
+def _floor_axis(s: np.ndarray, tau: np.ndarray, floor: np.ndarray) -> np.ndarray:
+    """The coordinate (``s`` along the laser line or ``tau`` along the travel, mm) along which the floor changes more.
+
+    Judged by the difference of the floor's mean between the two halves of each."""
+    def spread(x):
+        lower = x <= np.median(x)
+        if lower.all() or not lower.any():
+            return 0.0
+        return abs(float(floor[lower].mean() - floor[~lower].mean()))
+
+    ok = np.isfinite(floor)
+    if ok.sum() < 2:
+        return s
+    f = np.where(ok, floor, np.nan)
+    floor = np.where(ok, f, np.nanmean(f))
+    return s if spread(s) >= spread(tau) else tau
+
+
+def _split_along(s: np.ndarray, pieces: int, strip: float) -> list[np.ndarray]:
+    """Indices of ``s`` (positions along the laser line, mm) in ``pieces`` equal intervals, the empty ones left out.
+
+    Intervals narrower than two strips are not made: a piece must hold a line of targets."""
+    lo, hi = float(s.min()), float(s.max())
+    pieces = max(1, min(int(pieces), int((hi - lo) // (2 * strip)) or 1))
+    edges = np.linspace(lo, hi, pieces + 1)
+    which = np.clip(np.searchsorted(edges, s, side="right") - 1, 0, pieces - 1)
+    return [np.flatnonzero(which == k) for k in range(pieces) if np.any(which == k)]
+
+
+def _mean_sigma(var: np.ndarray, w: np.ndarray, on: np.ndarray | None = None) -> float:
+    """Area-weighted mean sigma over the measured cells (those measured in ``on`` if given; inf where none is)."""
+    ok = np.isfinite(var) & (np.isfinite(on) if on is not None else True)
+    return float(np.average(np.sqrt(var[ok]), weights=w[ok])) if ok.any() and w[ok].sum() > 0 else float("inf")
 
 
 def _patches(bitmap: FaceBitmap, cells: np.ndarray, fail: np.ndarray, w: np.ndarray) -> list[np.ndarray]:
