@@ -3,11 +3,17 @@
 A script calls :func:`per_part` from its ``main``: in the parent it runs the
 script again once per part with ``--child NAME`` and gathers the JSON object each
 child prints last; in a child it prints ``one(NAME)`` and returns ``None``.
+
+Each row is also stored, with the time it was measured, in
+``benchmarks/rows/<script>/<part>.json``. Run with ``--parts`` on some parts,
+the table still lists every part: the others' rows are the stored ones (their
+``measured`` time says when), so that a long part can run on its own.
 """
 
 from __future__ import annotations
 
 import argparse
+import datetime
 import json
 import subprocess
 import sys
@@ -42,9 +48,21 @@ def per_part(script: str, description: str, parts: Sequence[str], timeout_s: flo
     if args.child:
         print(json.dumps(one(args.child)), flush=True)
         return None
-    rows = []
+    store = ROOT / "benchmarks" / "rows" / Path(script).stem
+    store.mkdir(parents=True, exist_ok=True)
+    fresh = {}
     for name in args.parts:
         row = run_child(script, name, args.timeout)
-        rows.append(row)
+        row["measured"] = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+        fresh[name] = row
+        tmp = store / f".{name}.json.tmp"
+        tmp.write_text(json.dumps(row, indent=1) + "\n")
+        tmp.replace(store / f"{name}.json")
         print(json.dumps(row), flush=True)
+    rows = []
+    for name in dict.fromkeys(list(parts) + list(args.parts)):
+        if name in fresh:
+            rows.append(fresh[name])
+        elif (store / f"{name}.json").exists():
+            rows.append(json.loads((store / f"{name}.json").read_text()))
     return rows

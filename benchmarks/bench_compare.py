@@ -72,12 +72,12 @@ def _um(x) -> str:
 def table(rows: list[dict]) -> str:
     head = ("| part | faces | viewpoints (with / without) | mean um (with / without) | ratio | RMS um (with / without) | "
             "p95 um (with / without) | coverage (with / without) | both cover: share, mean um (with / without), ratio "
-            "| per area um (with / without) | floor um (with / without) | least ratio | "
+            "| without, thinned alike um | per area um (with / without) | floor um (with / without) | least ratio | "
             "scan time s (with / without) | points kept (with / without) | wall s | goals |")
-    lines = [head, "|" + "---|" * 16]
+    lines = [head, "|" + "---|" * 17]
     for r in rows:
         if "refused" in r:
-            lines.append(f"| {r['part']} | {r.get('faces', '-')} |" + " - |" * 13 + f" not run: {r['refused']} |")
+            lines.append(f"| {r['part']} | {r.get('faces', '-')} |" + " - |" * 14 + f" not run: {r['refused']} |")
             continue
         a, b, q = r["strategy"], r["baseline"], r["ratio"]
         c = r.get("common_area") or {}
@@ -88,6 +88,7 @@ def table(rows: list[dict]) -> str:
         per_area = f"{_um(fa.get('area_mean_mm'))} / {_um(fb.get('area_mean_mm'))}"
         floors = f"{_um(fa.get('floor_mm'))} / {_um(fb.get('floor_mm'))}"
         least = "-" if f.get("ratio_floor") is None else f"{f['ratio_floor']:.3f}"
+        thinned = _um((r.get("baseline_best_views") or {}).get("mean_mm"))
         ok = q is not None and q < 1 and a["coverage"] >= b["coverage"]
         goal = "met" if ok else "not met"
         if r["part"] in FREEFORM:
@@ -95,7 +96,7 @@ def table(rows: list[dict]) -> str:
         lines.append(
             f"| {r['part']} | {r['faces']} | {a['viewpoints']} / {b['viewpoints']} | {_um(a['mean_mm'])} / {_um(b['mean_mm'])} | "
             f"{'-' if q is None else f'{q:.3f}'} | {_um(a['rms_mm'])} / {_um(b['rms_mm'])} | {_um(a['p95_mm'])} / {_um(b['p95_mm'])} | "
-            f"{100 * a['coverage']:.2f} % / {100 * b['coverage']:.2f} % | {shared} | {per_area} | {floors} | {least} | "
+            f"{100 * a['coverage']:.2f} % / {100 * b['coverage']:.2f} % | {shared} | {thinned} | {per_area} | {floors} | {least} | "
             f"{a['scan_time_s']:.0f} / {b['scan_time_s']:.0f} | "
             f"{a['points_kept']} / {b['points_kept']} | {r['seconds']:.0f} | {goal} |"
         )
@@ -111,8 +112,13 @@ def main() -> None:
         "Both plans simulated with the sensor model's noise only (Gaussian along the beam, variance "
         "Var(d) + Var(alpha) + Var(beta) of Prieto et al. 1999 at each point's geometry, points kept within the "
         "depth of field and +-35 degrees of incidence), seed 0, 0.25 mm profile spacing, 512 rays per profile. "
-        "With: each trajectory's points on the face it was planned for (selection by beam, the paper's Figure 13); "
-        "without: every point of the axis-aligned raster passes. Distances to the exact trimmed NURBS faces on a "
+        "With: each trajectory's points on the face it was planned for (selection by beam, the paper's Figure 13), "
+        "and where trajectories overlap, in each 0.5 mm cell only the points of the trajectory whose predicted sigma "
+        "there is least (scanplan.evaluation.best_view_points: from the poses and the CAD, not from the noise drawn); "
+        "without: every point of the axis-aligned raster passes, as an operator keeps them ('thinned alike': the "
+        "baseline's mean had its points been chosen the same way, for the record). The strategy plans with the "
+        "default options, polishing stations included. "
+        "Each row's measurement time is in benchmarks/rows/bench_compare/<part>.json. Distances to the exact trimmed NURBS faces on a "
         "random 200 000 of the kept points; coverage: share of the part's area with a kept point within 0.5 mm. "
         "Both cover: the model samples that both plans cover, and the mean distance of each plan's evaluated points "
         "nearest to them (the same surface measured both ways; the goals are judged on the overall ratio). "

@@ -4,18 +4,21 @@ Both plans are evaluated by the same prediction (every face rasterized, every ce
 measured by every viewpoint's scanning move, `scanplan.planning.predict`), and the
 mean predicted sigma is compared on the cells that both plans cover.
 
-    python benchmarks/bench_plan.py [--parts NAME ...]
+    python benchmarks/bench_plan.py [--parts NAME ...] [--timeout S]
+
+Each part runs in its own process; with ``--parts`` the other parts' rows are
+the stored ones (``benchmarks/rows/bench_plan``).
 """
 
 from __future__ import annotations
 
-import argparse
 import time
 import warnings
 from pathlib import Path
 
 import numpy as np
 
+from _children import per_part
 from _results import write_section
 
 from scanplan import load_part
@@ -38,7 +41,8 @@ FREEFORM = {"freeform_hood.igs", "bracket.iges", "impeller.igs", "aube_pleine.ig
 RATIO_GOAL = 0.6
 
 
-def one(name: str, sensor) -> dict:
+def one(name: str) -> dict:
+    sensor = load_sensor("nrcc")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         path = EXTERNAL.get(name, PARTS / name)
@@ -104,15 +108,9 @@ def goals(r: dict) -> str:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--parts", nargs="*", default=DEFAULT)
-    args = ap.parse_args()
-    sensor = load_sensor("nrcc")
-    rows = []
-    for name in args.parts:
-        r = one(name, sensor)
-        rows.append(r)
-        print(r, flush=True)
+    rows = per_part(__file__, __doc__.splitlines()[0], DEFAULT, 7200.0, one)
+    if rows is None:
+        return
     head = ("| part | faces (turned) | planning time (s) | viewpoints | trajectories | occluded | coverage | naive coverage "
             "| mean sigma (um) | naive mean sigma (um) | ratio | floor sigma (um) | least ratio | goals |\n"
             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
@@ -141,7 +139,9 @@ def main() -> None:
         "(scanplan.planning.floor, formulations/accuracy_floor.md): the least modelled sigma any sight line free of "
         "the part's scene gives each cell, whatever the pose (head collisions and one pose per laser line left out, "
         "so no plan does better), area-weighted. Least ratio: floor sigma over the naive plan's mean sigma, the "
-        "smallest ratio any plan could show on these cells. The turbine blade (aube_pleine.iges, GPL-2.0, not "
+        "smallest ratio any plan could show on these cells. The plans are made with the default options, "
+        "polishing stations included (cells more than 5 % above their floor get stations of their own). Each row's "
+        "measurement time is in benchmarks/rows/bench_plan/<part>.json. The turbine blade (aube_pleine.iges, GPL-2.0, not "
         "bundled) is read from shared/data/iges."
     )
     write_section("bench_plan", table, notes)
