@@ -70,7 +70,8 @@ def check_plan(fp, face):
 
 def test_flat_face_narrower_than_the_fan_takes_one_pass_at_best_standoff():
     face = plane_face(150.0, 40.0)
-    fp = plan_face(face, SENSOR, PlanOptions(reach="none"))
+    # the paper's passes alone (no polishing stations)
+    fp = plan_face(face, SENSOR, PlanOptions(reach="none", polish_rounds=0))
     covered = check_plan(fp, face)
     assert fp.share_meeting(None) >= 0.99
     assert {vp.pass_key for vp in fp.viewpoints} == {(0, 0)}
@@ -82,6 +83,21 @@ def test_flat_face_narrower_than_the_fan_takes_one_pass_at_best_standoff():
         b = frame_of(vp.pose)[:, 2]
         assert b[2] < -0.999
     assert covered.mean() >= 0.99
+
+
+def test_polishing_a_flat_face_measures_its_fan_edges_nearer_the_fan_centre():
+    face = plane_face(150.0, 40.0)
+    plain = plan_face(face, SENSOR, PlanOptions(reach="none", polish_rounds=0))
+    fp = plan_face(face, SENSOR, PlanOptions(reach="none"))
+    check_plan(fp, face)
+    assert fp.share_meeting(None) >= 0.99
+    # the cells at the line's ends, about 6 degrees out in the fan, are more than 5 % above the sensor's
+    # optimum; the stations laid on them bring every cell within 5 % of it, and none gets worse
+    best = np.sqrt(SENSOR.variance_mm2(SENSOR.best_standoff_mm, 0.0, 0.0))
+    assert np.sqrt(plain.best_variance_mm2).max() > 1.05 * best
+    assert np.sqrt(fp.best_variance_mm2).max() <= 1.05 * best * (1 + 1e-9)
+    assert np.all(fp.best_variance_mm2 <= plain.best_variance_mm2 * (1 + 1e-12))
+    assert len(fp.viewpoints) > len(plain.viewpoints)
 
 
 def test_flat_face_wider_than_the_fan_is_split_into_parallel_passes():
