@@ -13,6 +13,7 @@ from scanplan.cad import faces as faces_module
 from scanplan.cad.part import _model_extent
 from scanplan.cad.sections import read_iges
 from scanplan.cad.topology import find_faces
+from scanplan.geometry.nurbs import surface_points
 
 PARTS = Path(__file__).resolve().parents[1] / "data" / "parts"
 
@@ -40,12 +41,16 @@ def test_load_part_is_the_same_without_the_batch(name, monkeypatch):
         monkeypatch.setattr(faces_module, "prepare_boundaries", lambda *args: None)
         alone = scanplan.load_part(PARTS / name)
     assert [f.id for f in batched.faces] == [f.id for f in alone.faces]
+    # the batch projects by continuation: each loop point within 2 x the accepted distance
+    # (a hundredth of the chordal tolerance) in model space of the one of the multi-start search
+    reach_mm = 2 * faces_module._ACCEPT * 5e-5 * _model_extent(read_iges(PARTS / name)) * batched.unit_factor_mm
     for a, b in zip(batched.faces, alone.faces):
-        np.testing.assert_array_equal(a.domain.outer, b.domain.outer)
-        assert len(a.domain.holes) == len(b.domain.holes)
-        for ha, hb in zip(a.domain.holes, b.domain.holes):
-            np.testing.assert_array_equal(ha, hb)
         np.testing.assert_array_equal(a.surface.control_points, b.surface.control_points)
+        assert len(a.domain.holes) == len(b.domain.holes)
+        for la, lb in zip([a.domain.outer, *a.domain.holes], [b.domain.outer, *b.domain.holes]):
+            assert la.shape == lb.shape
+            gap = np.linalg.norm(surface_points(a.surface, la[:, 0], la[:, 1]) - surface_points(b.surface, lb[:, 0], lb[:, 1]), axis=1)
+            assert gap.max() <= reach_mm
 
 
 @pytest.mark.parametrize("name", ["cube_cylinder.igs", "bracket.iges", "example_45_faces.iges"])
@@ -60,6 +65,10 @@ def test_projections_ahead_are_those_of_each_face_alone(name):
         faces_module.prepare_boundaries(iges, refs, tolerance)
     ahead = [(k, v) for k, v in iges.decoded.items() if k[0] == "analytic parameters"]
     assert len(ahead) >= 3
+    reach = 2 * faces_module._ACCEPT * tolerance  # see test_load_part_is_the_same_without_the_batch
     for (_, de, raw), uv in ahead:
         pts = np.frombuffer(raw).reshape(-1, 3)
-        np.testing.assert_array_equal(uv, decode_surface(iges, de).analytic_parameters(pts))
+        sdef = decode_surface(iges, de)
+        exact = sdef.analytic_parameters(pts)
+        assert uv.shape == exact.shape
+        assert np.linalg.norm(sdef.points(uv) - sdef.points(exact), axis=1).max() <= reach

@@ -222,7 +222,7 @@ def prepare_boundaries(iges: IgesFile, refs: list[FaceRef], tolerance: float) ->
     (:func:`_discretize_ahead`), their analytic surface parameters
     (:func:`_project_ahead`) and the checks of parameter-space curves against
     model-space ones (:func:`_boundary_calls`); every result is the one the face
-    gets alone.
+    gets alone, the parameters up to the continuation's accepted distance.
     """
     plans = _boundary_calls(iges, refs, tolerance)
     _discretize_ahead(iges, plans, tolerance)
@@ -256,6 +256,12 @@ def _discretize_ahead(iges: IgesFile, plans: list, tolerance: float) -> None:
         pass  # one curve beyond the point limit: each face discretizes its own curves and reports it
 
 
+#: continuation results kept within this fraction of the chordal tolerance of the surface
+#: (:func:`scanplan.geometry.chain_projection.closest_points_along_chains`); farther points,
+#: off the surface or astray, take the multi-start search
+_ACCEPT = 1e-2
+
+
 def _projection_key(sdef, points: np.ndarray) -> tuple:
     """Memo key of the analytic parameters of stacked boundary points on a surface definition."""
     return ("analytic parameters", sdef.de, points.tobytes())
@@ -266,13 +272,15 @@ def _project_ahead(iges: IgesFile, plans: list, tolerance: float) -> None:
 
     Where a surface's inverse is a Newton projection (B-splines, surfaces built from
     curves: :meth:`SurfaceDef.projection_target`), the polylines of all faces are
-    projected in one batch (:func:`scanplan.geometry.projection.closest_points_on_surfaces`,
-    each point's result the one of a separate call) and kept in the file's memo,
-    where :func:`_project_polylines` finds them.  Faces whose entities cannot be read
+    projected in one batch, each polyline seeded along itself
+    (:func:`scanplan.geometry.chain_projection.closest_points_along_chains`: every
+    point within ``_ACCEPT`` times the tolerance of its surface point, or given the
+    multi-start search), and kept in the file's memo, where
+    :func:`_project_polylines` finds them.  Faces whose entities cannot be read
     are skipped, and a batch that fails leaves every face to its own projections.
     """
     from scanplan.cad.surfaces import decode_surface as _decode_surface
-    from scanplan.geometry.projection import closest_points_on_surfaces
+    from scanplan.geometry.chain_projection import closest_points_along_chains
 
     memo = iges.decoded
     requests: dict[tuple, tuple[np.ndarray, tuple]] = {}
@@ -298,8 +306,11 @@ def _project_ahead(iges: IgesFile, plans: list, tolerance: float) -> None:
         return
     items = list(requests.items())
     try:
-        results = closest_points_on_surfaces(
-            [target[0] for _, (_, target) in items], [pts for _, (pts, _) in items], [target[1] for _, (_, target) in items]
+        results = closest_points_along_chains(
+            [target[0] for _, (_, target) in items],
+            [pts for _, (pts, _) in items],
+            [target[1] for _, (_, target) in items],
+            accept_distance=_ACCEPT * tolerance,
         )
     except GeometryError:
         return

@@ -1,0 +1,85 @@
+"""Closest points of point chains by continuation, against the multi-start search and the exact curve on the surface."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from scanplan.errors import GeometryError
+from scanplan.geometry.chain_projection import closest_points_along_chains
+from scanplan.geometry.conversion import cylinder_patch
+from scanplan.geometry.nurbs import NurbsSurface, surface_derivatives, surface_points
+from scanplan.geometry.projection import closest_points_on_surfaces
+
+
+def wavy_surface(rng: np.random.Generator) -> NurbsSurface:
+    """A random bicubic B-spline over [0, 1]^2, a wavy sheet about 100 mm wide."""
+    knots = np.r_[np.zeros(4), np.sort(rng.uniform(0.1, 0.9, 3)), np.ones(4)]
+    u, v = np.meshgrid(np.linspace(0, 100, 7), np.linspace(0, 100, 7), indexing="ij")
+    ctrl = np.stack([u, v, rng.normal(scale=8.0, size=u.shape)], axis=-1)
+    return NurbsSurface(3, 3, knots, knots, ctrl, np.ones((7, 7)))
+
+
+def chain_on(surface: NurbsSurface, rng: np.random.Generator, m: int = 300) -> tuple[np.ndarray, np.ndarray]:
+    """Points along a smooth closed uv path inside the domain: (m, 2) uv and (m, 3) mm."""
+    t = np.linspace(0, 2 * np.pi, m, endpoint=False)
+    c = rng.uniform(0.4, 0.6, 2)
+    uv = np.column_stack([c[0] + 0.3 * np.cos(t), c[1] + 0.25 * np.sin(2 * t + rng.uniform(0, 1))])
+    return uv, surface_points(surface, uv[:, 0], uv[:, 1])
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_points_on_the_surface_find_their_own_parameters(seed):
+    rng = np.random.default_rng(5200 + seed)
+    surfaces = [wavy_surface(rng) for _ in range(2)]
+    chains = [chain_on(s, rng) for s in surfaces]
+    got = closest_points_along_chains(surfaces, [xyz for _, xyz in chains], accept_distance=1e-6)
+    for s, (uv_true, xyz), (uv, found, dist) in zip(surfaces, chains, got):
+        np.testing.assert_allclose(uv, uv_true, atol=1e-9)
+        np.testing.assert_allclose(found, surface_points(s, uv[:, 0], uv[:, 1]), atol=1e-9)
+        assert dist.max() <= 1e-6
+
+
+def test_points_off_the_surface_take_the_multi_start_search():
+    rng = np.random.default_rng(5300)
+    s = wavy_surface(rng)
+    uv_true, xyz = chain_on(s, rng)
+    d = surface_derivatives(s, uv_true[:, 0], uv_true[:, 1], 1)
+    normal = np.cross(d[:, 1, 0], d[:, 0, 1])
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    # every other point 0.5 mm off the surface: far beyond the accepted distance
+    lifted = xyz + np.where(np.arange(xyz.shape[0]) % 2 == 0, 0.5, 0.0)[:, None] * normal
+    (uv, found, dist), = closest_points_along_chains([s], [lifted], accept_distance=1e-3)
+    (uv_ref, found_ref, dist_ref), = closest_points_on_surfaces([s], [lifted])
+    off = np.arange(xyz.shape[0]) % 2 == 0
+    np.testing.assert_array_equal(uv[off], uv_ref[off])
+    np.testing.assert_allclose(dist[off], 0.5, rtol=1e-6)  # the normal foot: the lifted point's own parameters
+    np.testing.assert_allclose(uv[~off], uv_true[~off], atol=1e-9)
+    assert np.linalg.norm(found - found_ref, axis=1).max() <= 2e-3
+
+
+def test_a_closed_surface_keeps_the_multi_start_search_on_its_seam():
+    s = cylinder_patch(np.zeros(3), np.array([0, 0, 1.0]), np.array([1.0, 0, 0]), 10.0, (0.0, 2 * np.pi), (0.0, 30.0))
+    u0, u1, v0, v1 = s.domain
+    # a rectangle whose two vertical sides lie on the seam
+    t = np.linspace(0, 1, 60, endpoint=False)
+    uv = np.vstack([
+        np.column_stack([u0 + t * (u1 - u0), np.full(60, v0)]),
+        np.column_stack([np.full(60, u1), v0 + t * (v1 - v0)]),
+        np.column_stack([u1 - t * (u1 - u0), np.full(60, v1)]),
+        np.column_stack([np.full(60, u0), v1 - t * (v1 - v0)]),
+    ])
+    xyz = surface_points(s, uv[:, 0], uv[:, 1])
+    (got, _, _), = closest_points_along_chains([s], [xyz], accept_distance=1e-6)
+    (ref, _, _), = closest_points_on_surfaces([s], [xyz])
+    np.testing.assert_array_equal(got, ref)
+
+
+def test_bad_arguments_raise():
+    s = wavy_surface(np.random.default_rng(1))
+    with pytest.raises(GeometryError):
+        closest_points_along_chains([s], [np.zeros((3, 3))], accept_distance=0.0)
+    with pytest.raises(GeometryError):
+        closest_points_along_chains([s], [np.zeros((3, 3))], accept_distance=1e-3, stride=0)
+    with pytest.raises(GeometryError):
+        closest_points_along_chains([s], [], accept_distance=1e-3)
