@@ -126,6 +126,8 @@ def plan(
     scene: Optional[Path] = typer.Option(None, "--scene", help="scene TOML: table, fixture, clamps around the part (part frame)"),
     occlusion: bool = typer.Option(True, "--occlusion/--no-occlusion", help="plan around what hides the surface or stops the head"),
     order: bool = typer.Option(True, "--order/--no-order", help="order the trajectories to reduce travel (the ordering QP)"),
+    polish: int = typer.Option(3, "--polish", help="rounds of polishing stations on cells well above their accuracy floor (0: none)"),
+    polish_slack: float = typer.Option(0.05, "--polish-slack", help="share above its accuracy floor a cell may keep unpolished"),
     allow_large: bool = typer.Option(False, "--allow-large", help="plan parts far larger than the sensor's range"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
 ) -> None:
@@ -140,7 +142,8 @@ def plan(
     source = part if part is not None else bundled_part(DEMO_PART)
     p = _load(source)
     sens = load_sensor(sensor)
-    options = PlanOptions(accuracy_sigma_mm=accuracy, reach=reach, allow_large=allow_large, occlusion=occlusion)
+    options = PlanOptions(accuracy_sigma_mm=accuracy, reach=reach, allow_large=allow_large, occlusion=occlusion,
+                          polish_rounds=polish, polish_slack=polish_slack)
     matrix = read_pose(pose) if pose is not None else None
     scene_name, objects = "", ()
     if scene is not None:
