@@ -24,13 +24,8 @@ from scanplan.geometry.nurbs import NurbsSurface
 from scanplan.geometry.projection import closest_point_on_surface
 from scanplan.geometry.trim import TrimmedDomain
 from scanplan.sensor import load_sensor
-from scanplan.simulation import (
-    SimulationOptions,
-    profile_offsets,
-    range_images,
-    simulate_scans,
-    write_range_images,
-)
+from scanplan.range_images import range_images, write_range_images
+from scanplan.simulation import SimulationOptions, profile_offsets, simulate_scans
 
 from analytic_faces import FakeFace, grid_mesh, z_plane_face
 

@@ -56,7 +56,8 @@ def simulate(
     from scanplan.cloud import write_cloud
     from scanplan.plan import read_plan
     from scanplan.sensor import load_sensor
-    from scanplan.simulation import SimulationOptions, simulate_plan, write_range_images
+    from scanplan.range_images import write_range_images
+    from scanplan.simulation import SimulationOptions, simulate_plan
 
     sim = simulate_plan(read_plan(plan), _part(part), load_sensor(sensor), seed,
                         options=SimulationOptions(profile_spacing_mm=spacing, noise=not exact))
