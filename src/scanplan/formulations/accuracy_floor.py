@@ -15,7 +15,7 @@ import numpy as np
 
 from scanplan.errors import PlanningError
 
-__all__ = ["IncidenceTable", "incidence_table", "cone_half_angle_deg", "free_standoff_mm", "line_floor"]
+__all__ = ["IncidenceTable", "incidence_table", "cone_half_angle_deg", "free_standoff_mm", "line_values", "line_floor"]
 
 
 def cone_half_angle_deg(sensor) -> float:
@@ -106,6 +106,34 @@ def free_standoff_mm(sensor, free_range_mm: np.ndarray) -> np.ndarray:
     return np.where(h > sensor.standoff_min_mm, d, np.nan)
 
 
+def line_values(sensor, table: IncidenceTable, theta_deg: np.ndarray, free_range_mm: np.ndarray):
+    """Sigma and expected distance on each sight line, the terms of equations (5) and (6).
+
+    Parameters
+    ----------
+    sensor : Sensor
+    table : IncidenceTable
+        Of the same sensor.
+    theta_deg : (...) float, degrees
+        Angle of each line from its point's normal.
+    free_range_mm : (...) float, mm
+        Its free range (``inf`` where nothing is in the way).
+
+    Returns
+    -------
+    sigma_mm, distance_mm : (...) float, mm
+        ``inf`` where the line is infeasible.
+    """
+    theta = np.asarray(theta_deg, dtype=float)
+    d = free_standoff_mm(sensor, free_range_mm)
+    a2, a1, a0 = sensor.var_d
+    var = (a2 * d + a1) * d + a0 + table(theta)
+    ok = np.isfinite(var)
+    sigma = np.where(ok, np.sqrt(np.where(ok, var, 0.0)), np.inf)
+    dist = np.where(ok, math.sqrt(2.0 / math.pi) * np.cos(np.radians(theta)) * np.where(ok, sigma, 0.0), np.inf)
+    return sigma, dist
+
+
 def line_floor(sensor, table: IncidenceTable, theta_deg: np.ndarray, free_range_mm: np.ndarray):
     """Equations (5) and (6) over a set of sight lines per point.
 
@@ -131,15 +159,11 @@ def line_floor(sensor, table: IncidenceTable, theta_deg: np.ndarray, free_range_
     h = np.asarray(free_range_mm, dtype=float)
     if theta.shape != h.shape or theta.ndim != 2:
         raise PlanningError(f"line_floor: expected theta and ranges of one (n, m) shape, got {theta.shape}, {h.shape}")
-    d = free_standoff_mm(sensor, h)
-    a2, a1, a0 = sensor.var_d
-    var = (a2 * d + a1) * d + a0 + table(theta)
-    sigma = np.where(np.isfinite(var), np.sqrt(np.where(np.isfinite(var), var, 0.0)), np.inf)
-    dist = np.where(np.isfinite(sigma), math.sqrt(2.0 / math.pi) * np.cos(np.radians(theta)) * np.where(np.isfinite(sigma), sigma, 0.0), np.inf)
     if theta.shape[1] == 0:
         inf = np.full(theta.shape[0], np.inf)
         zero = np.zeros(theta.shape[0], dtype=int)
         return inf, inf.copy(), zero, zero.copy()
+    sigma, dist = line_values(sensor, table, theta, h)
     bs, bd = np.argmin(sigma, axis=1), np.argmin(dist, axis=1)
     rows = np.arange(theta.shape[0])
     return sigma[rows, bs], dist[rows, bd], bs, bd

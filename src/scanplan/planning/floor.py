@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from scanplan.errors import PlanningError
-from scanplan.formulations.accuracy_floor import cone_half_angle_deg, incidence_table, line_floor
+from scanplan.formulations.accuracy_floor import cone_half_angle_deg, incidence_table, line_floor, line_values
 from scanplan.visibility.scene import Scene
 from scanplan.visibility.sightlines import sight_segments, sightlines
 
@@ -120,15 +120,9 @@ def _around(best: np.ndarray, step_rad: float, k: int) -> np.ndarray:
 def _starts(sensor, table, theta, h, dirs, count: int, spacing: float) -> list[tuple[np.ndarray, np.ndarray]]:
     """Starting lines of the pattern searches: per point, the best spiral line for sigma and for the
     distance, then the best ones more than two spacings from those already taken (other basins)."""
-    from scanplan.formulations.accuracy_floor import free_standoff_mm
-
-    d = free_standoff_mm(sensor, h)
-    a2, a1, a0 = sensor.var_d
-    var = (a2 * d + a1) * d + a0 + table(theta)
-    sigma = np.where(np.isfinite(var), np.sqrt(np.where(np.isfinite(var), var, 0.0)), np.inf)
     rows = np.arange(theta.shape[0])
     near = math.cos(2.0 * spacing)
-    out, costs = [], [sigma.copy(), sigma * np.cos(np.radians(theta))]
+    out, costs = [], list(line_values(sensor, table, theta, h))
     for _ in range(count):
         picked = []
         for c in costs:
