@@ -97,12 +97,16 @@ def one(name: str) -> dict:
     }
 
 
+def _num(x) -> str:
+    return "-" if x is None else f"{x:.3f}"
+
+
 def goals(r: dict) -> str:
     """Issue 4's goals: never worse than naive with at least its coverage; <= 0.6 on inclined or freeform parts."""
     text = "met" if r["ratio"] <= 1 and r["coverage"] >= r["coverage_naive"] else "not met"
     if r["part"] in FREEFORM:
         text += f"; ratio <= {RATIO_GOAL}: " + ("met" if r["ratio"] <= RATIO_GOAL else "not met")
-        if r["least_ratio"] > RATIO_GOAL:
+        if r.get("least_ratio") is not None and r["least_ratio"] > RATIO_GOAL:
             text += " (out of reach: least ratio above it)"
     return text
 
@@ -122,7 +126,8 @@ def main() -> None:
         lines.append(
             f"| {r['part']} | {r['faces']} ({r['turned']}) | {r['time_s']:.1f} | {r['viewpoints']} | {r['trajectories']} | "
             f"{100 * r['occluded']:.2f} % | {100 * r['coverage']:.2f} % | {100 * r['coverage_naive']:.2f} % | {r['sigma_um']:.3f} | "
-            f"{r['sigma_naive_um']:.3f} | {r['ratio']:.3f} | {r['sigma_floor_um']:.3f} | {r['least_ratio']:.3f} | {goals(r)} |"
+            f"{r['sigma_naive_um']:.3f} | {r['ratio']:.3f} | {_num(r.get('sigma_floor_um'))} | {_num(r.get('least_ratio'))} | "
+            f"{goals(r)} |"
         )
     table = "\n".join(lines)
     print(table)
