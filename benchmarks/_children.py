@@ -64,5 +64,11 @@ def per_part(script: str, description: str, parts: Sequence[str], timeout_s: flo
         if name in fresh:
             rows.append(fresh[name])
         elif (store / f"{name}.json").exists():
-            rows.append(json.loads((store / f"{name}.json").read_text()))
+            rows.append({**json.loads((store / f"{name}.json").read_text()), "stored": True})
     return rows
+
+
+def stored_note(rows: Sequence[dict]) -> str:
+    """A sentence naming the rows taken from the store (not measured by this run), with when they were."""
+    old = [f"{r['part']} ({r.get('measured', 'time unknown')})" for r in rows if r.get("stored")]
+    return (" Rows not measured by this run, taken from benchmarks/rows: " + "; ".join(old) + ".") if old else ""

@@ -24,7 +24,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from _children import per_part
+from _children import per_part, stored_note
 from _results import write_section
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -142,7 +142,7 @@ def main() -> None:
         "(calibration, registration, edges)."
     )
     print(md)
-    write_section("bench_compare", md, notes)
+    write_section("bench_compare", md, notes + stored_note(rows))
 
 
 if __name__ == "__main__":

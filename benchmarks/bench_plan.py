@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from _children import per_part
+from _children import per_part, stored_note
 from _results import write_section
 
 from scanplan import load_part
@@ -149,7 +149,7 @@ def main() -> None:
         "measurement time is in benchmarks/rows/bench_plan/<part>.json. The turbine blade (aube_pleine.iges, GPL-2.0, not "
         "bundled) is read from shared/data/iges."
     )
-    write_section("bench_plan", table, notes)
+    write_section("bench_plan", table, notes + stored_note(rows))
 
 
 if __name__ == "__main__":
