@@ -129,6 +129,34 @@ print(f"{a['points_kept']} kept points: mean distance {um(a['mean_mm'])}")
 # The points of other faces raise the mean distance: the selection is part
 # of what the strategy gains.
 #
+# Where the strategy's trajectories overlap (parallel passes, and the
+# polishing stations laid where a cell was measured well above the best any
+# pose could do), a patch is measured more than once. The comparison keeps, in
+# each 0.5 mm cell, the points of the trajectory whose modelled sigma there is
+# least (`scanplan.evaluation.best_view_points`; the sigma comes from the
+# poses and the CAD, not from the noise drawn). The naive plan keeps all its
+# points, as an operator would; thinned the same way it would give:
+
+# %%
+print(f"without, thinned alike: {um(result.to_json()['baseline_best_views']['mean_mm'])}"
+      f" (all its points: {um(b['mean_mm'])})")
+
+# %% [markdown]
+# ## The accuracy floor
+#
+# For every point of the part, the least expected distance any free sight line
+# can give it, whatever the pose (`formulations/accuracy_floor.md`). Read per
+# unit area, it shows how close each plan comes to what the sensor model allows,
+# and the least ratio any plan measuring the strategy's area could reach:
+
+# %%
+floor = result.against_floor()
+for name in ("baseline", "strategy"):
+    f = floor[name]
+    print(f"{name:<8} per unit area {um(f['area_mean_mm'])}, floor under it {um(f['floor_mm'])}")
+print(f"least ratio any plan could reach: {floor['ratio_floor']:.3f}")
+
+# %% [markdown]
 # ## The model behind the numbers
 #
 # With Gaussian noise of sigma `s` along a beam meeting the surface at an angle
