@@ -58,19 +58,32 @@ def test_points_off_the_surface_take_the_multi_start_search():
     assert np.linalg.norm(found - found_ref, axis=1).max() <= 2e-3
 
 
-def test_a_closed_surface_keeps_the_multi_start_search_on_its_seam():
+def seam_rectangle():
+    """A cylinder and a closed rectangle loop in its uv whose two vertical sides lie on the seam."""
     s = cylinder_patch(np.zeros(3), np.array([0, 0, 1.0]), np.array([1.0, 0, 0]), 10.0, (0.0, 2 * np.pi), (0.0, 30.0))
     u0, u1, v0, v1 = s.domain
-    # a rectangle whose two vertical sides lie on the seam
     t = np.linspace(0, 1, 60, endpoint=False)
     uv = np.vstack([
         np.column_stack([u0 + t * (u1 - u0), np.full(60, v0)]),
         np.column_stack([np.full(60, u1), v0 + t * (v1 - v0)]),
         np.column_stack([u1 - t * (u1 - u0), np.full(60, v1)]),
         np.column_stack([np.full(60, u0), v1 - t * (v1 - v0)]),
+        [[u0, v0]],  # closed, as the loader's loops are
     ])
-    xyz = surface_points(s, uv[:, 0], uv[:, 1])
-    (got, _, _), = closest_points_along_chains([s], [xyz], accept_distance=1e-6)
+    return s, uv, surface_points(s, uv[:, 0], uv[:, 1])
+
+
+def test_seam_points_take_the_side_of_their_chain():
+    s, uv_true, xyz = seam_rectangle()
+    (uv, _, dist), = closest_points_along_chains([s], [xyz], accept_distance=1e-6)
+    # the side u = u1 going up and the side u = u0 coming down: no jump across the seam
+    np.testing.assert_allclose(uv, uv_true, atol=1e-9)
+    assert dist.max() <= 1e-6  # the accepted distance
+
+
+def test_without_continuity_a_closed_surface_takes_the_multi_start_search():
+    s, _, xyz = seam_rectangle()
+    (got, _, _), = closest_points_along_chains([s], [xyz], accept_distance=1e-6, seams_by_continuity=False)
     (ref, _, _), = closest_points_on_surfaces([s], [xyz])
     np.testing.assert_array_equal(got, ref)
 

@@ -259,7 +259,7 @@ def _discretize_ahead(iges: IgesFile, plans: list, tolerance: float) -> None:
 #: continuation results kept within this fraction of the chordal tolerance of the surface
 #: (:func:`scanplan.geometry.chain_projection.closest_points_along_chains`); farther points,
 #: off the surface or astray, take the multi-start search
-_ACCEPT = 1e-2
+_ACCEPT = 1e-1
 
 
 def _projection_key(sdef, points: np.ndarray) -> tuple:

@@ -11,12 +11,19 @@ direction), and every other point starts once, from the result of the nearer (in
 model space) of its two neighbouring anchors.  The Newton iteration itself is the
 one of :mod:`scanplan.geometry.projection` (The NURBS Book, section 6.1).
 
-A result is kept where the point lies within ``accept_distance`` of the surface point
-found: a local minimum that close is the closest point up to ``2 accept_distance`` in
-model space for any surface that does not pass twice within that distance of the
-point.  The other points (off the surface, or where the iteration went astray)
-are projected again by the multi-start search of
+A result is kept where the point lies within ``accept_distance`` of the surface
+point found.  The closest point lies no farther from the query point, so the two
+surface points are at most ``2 accept_distance`` apart in model space, whatever
+the surface.  The other points (off the surface, or where the iteration went
+astray) try once more from their own three nearest coarse-grid samples, and those
+still farther are projected again by the multi-start search of
 :func:`~scanplan.geometry.projection.closest_points_on_surfaces`.
+
+On a closed surface (cylinder, surface of revolution) a point on the seam has two
+parameters.  Each run of chain points on a seam takes the side of the chain next
+to it (:func:`_continue_across_seams`), so that a trim polyline does not jump
+across the seam; a run with no off-seam neighbour, or neighbours on both sides,
+takes the multi-start search.
 """
 
 from __future__ import annotations
@@ -135,6 +142,7 @@ def closest_points_along_chains(
     stride: int = 8,
     tol: float = 1e-10,
     max_iter: int = 50,
+    seams_by_continuity: bool = True,
 ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """Closest points of point chains on their surfaces, each chain seeded along itself.
 
@@ -146,16 +154,20 @@ def closest_points_along_chains(
     bounds : list of (u0, u1, v0, v1) or None, optional
         Per surface, the parameter box to stay in.
     accept_distance : float
-        Largest distance, in the points' length unit, of a point from its surface point that keeps the
-        continuation's result; farther points take the multi-start search.
+        Largest distance, in the points' length unit, of a point from its surface
+        point that keeps the continuation's result (which is then within twice
+        that of the closest point in model space); farther points try again.
     stride : int
         Points per anchor (every ``stride``-th point starts from the coarse grid).
     tol, max_iter
         As in :func:`scanplan.geometry.projection.closest_point_on_surface`.
+    seams_by_continuity : bool
+        Seam points take the side of their chain (default); otherwise the points of
+        closed surfaces all take the multi-start search.
 
     Returns
     -------
-    list of (uv (m_i, 2), xyz (m_i, 3) mm, dist (m_i,) mm)
+    list of (uv (m_i, 2), xyz (m_i, 3), dist (m_i,))
         Every point within ``accept_distance`` of its ``xyz``, or the result of
         :func:`~scanplan.geometry.projection.closest_points_on_surfaces`.
     """
@@ -181,7 +193,7 @@ def closest_points_along_chains(
             results[i] = closest_point_on_surface(surface, pts, bounds=box, tol=tol, max_iter=max_iter)
             continue
         gu, gv, samples, closed = _coarse_grid(surface, lo, hi, accept_distance)
-        if closed:
+        if closed and not seams_by_continuity:
             whole.append(i)
             continue
         work.append((i, pts, lo, hi, _anchors(pts.shape[0], int(stride)), (gu, gv, samples)))
@@ -218,11 +230,31 @@ def closest_points_along_chains(
         uv[rest], xyz[rest], dist[rest] = r_uv, r_xyz, r_dist
         results[i] = (uv, xyz, dist)
         assembled.append((uv, xyz, dist))
+    for (_, _, lo, hi, _, _), surface, (uv, _, _) in zip(work, members.surfaces, assembled):
+        _snap_to_edges(uv, surface, lo, hi)
     on_seam = _on_seams(members, [(lo, hi) for _, _, lo, hi, _, _ in work], assembled, accept_distance)
-    for (i, pts, _, _, _, _), (_, _, dist), seam in zip(work, assembled, on_seam):
+    for (i, pts, lo, hi, _, _), (uv, _, dist), seam in zip(work, assembled, on_seam):
+        if seams_by_continuity:
+            cyclic = bool(np.linalg.norm(pts[0] - pts[-1]) <= accept_distance)
+            seam = _continue_across_seams(uv, seam, lo, hi, cyclic)
+        else:
+            seam = seam >= 0
         far = np.flatnonzero(~(dist <= accept_distance) | seam)
-        if far.size:
-            redo.append((i, pts[far], far))
+        redo.append((i, pts[far], far))
+    # second try: the points astray from their own three nearest samples of the coarse grid
+    retry = _newton_batch(
+        members, [(p, lo, hi, *_coarse_seeds(*grid, p)) for (_, p, _), (_, _, lo, hi, _, grid) in zip(redo, work)],
+        tol, max_iter,
+    )
+    retry_seam = _on_seams(members, [(lo, hi) for _, _, lo, hi, _, _ in work], retry, accept_distance)
+    kept = []
+    for (i, p, far), (uv_far, xyz_far, dist_far), seam in zip(redo, retry, retry_seam):
+        good = (dist_far <= accept_distance) & (seam < 0)  # a seam point without its chain: the multi-start search
+        uv, xyz, dist = results[i]
+        uv[far[good]], xyz[far[good]], dist[far[good]] = uv_far[good], xyz_far[good], dist_far[good]
+        if not good.all():
+            kept.append((i, p[~good], far[~good]))
+    redo = kept
     if redo:
         again = closest_points_on_surfaces(
             [surfaces[i] for i, _, _ in redo], [pts for _, pts, _ in redo], [bounds[i] for i, _, _ in redo],
@@ -234,9 +266,27 @@ def closest_points_along_chains(
     return results
 
 
+def _snap_to_edges(uv: np.ndarray, surface: NurbsSurface, lo: np.ndarray, hi: np.ndarray) -> None:
+    """Put parameters within ``1e-9`` of the box width from a crease or a box side on it, in place.
+
+    The multi-start search finds a point on a knot line exactly there (its seeds
+    include the knots); a start from a neighbour stops within the Newton
+    tolerance instead, and a face whose trim box then ends a hair past a knot
+    gets a sliver span.  The move is at most ``1e-9`` of the box in parameters
+    (the surface points and distances returned are those before it).
+    """
+    for a, (knots, degree) in enumerate(((surface.knots_u, surface.degree_u), (surface.knots_v, surface.degree_v))):
+        edges = _c0_edges(knots, degree, lo[a], hi[a])
+        nearest = np.clip(np.searchsorted(edges, uv[:, a]), 1, edges.size - 1)
+        below, above = edges[nearest - 1], edges[nearest]
+        pick = np.where(uv[:, a] - below < above - uv[:, a], below, above)
+        close = np.abs(uv[:, a] - pick) <= 1e-9 * (hi[a] - lo[a])
+        uv[close, a] = pick[close]
+
+
 def _on_seams(members: SurfaceSet, boxes: list, results: list, reach: float) -> list[np.ndarray]:
-    """Per member, (m,) bool: the points found on (within 1e-6 of the box from) a box side
-    whose opposite side meets them.
+    """Per member, (m,) int8: the parameter (0, 1; 2 for both; -1 for none) of the box sides
+    that the points were found on (within 1e-6 of the box) and whose opposite side meets them.
 
     A closed surface (cylinder, revolution) has its seam on both sides of the box:
     a point there has two parameters, and which one it gets is left to the
@@ -244,7 +294,7 @@ def _on_seams(members: SurfaceSet, boxes: list, results: list, reach: float) -> 
     counts as on a seam where the surface point at the opposite side (the other
     parameter kept) lies within ``reach`` of the one found.
     """
-    owner, uv_other, xyz_found, where = [], [], [], []
+    owner, uv_other, xyz_found, where, axes = [], [], [], [], []
     for j, ((lo, hi), (uv, xyz, _)) in enumerate(zip(boxes, results)):
         for a in (0, 1):
             slack = 1e-6 * (hi[a] - lo[a])  # Newton may stop a hair inside the side
@@ -258,14 +308,52 @@ def _on_seams(members: SurfaceSet, boxes: list, results: list, reach: float) -> 
             uv_other.append(other)
             xyz_found.append(xyz[rows])
             where.append((j, rows))
-    flags = [np.zeros(uv.shape[0], dtype=bool) for uv, _, _ in results]
+            axes.append(a)
+    flags = [np.full(uv.shape[0], -1, dtype=np.int8) for uv, _, _ in results]
     if not owner:
         return flags
     uv_other = np.concatenate(uv_other)
     opposite = members.derivatives(np.concatenate(owner), uv_other[:, 0], uv_other[:, 1], 0)[:, 0, 0]
     near = _norms(opposite - np.concatenate(xyz_found), 1) <= reach
     start = 0
-    for j, rows in where:
-        flags[j][rows] |= near[start : start + rows.size]
+    for (j, rows), a in zip(where, axes):
+        hit = rows[near[start : start + rows.size]]
+        flags[j][hit] = np.where(flags[j][hit] >= 0, 2, a)
         start += rows.size
     return flags
+
+
+def _continue_across_seams(uv: np.ndarray, seam: np.ndarray, lo: np.ndarray, hi: np.ndarray, cyclic: bool) -> np.ndarray:
+    """Seam points given the side of the chain next to them; returns (m,) bool, those left open.
+
+    ``seam`` (m,) int8 is -1 off the seam, else the closed parameter (0 or 1; 2 on
+    both).  Per closed parameter, each run of consecutive points on its seam takes
+    the side (``lo`` or ``hi``) nearer to the off-seam points just before and just
+    after the run in the chain (``cyclic``: the chain closes on itself), so that
+    the polyline does not jump across the seam; a run with no off-seam neighbour,
+    or neighbours on different sides, stays open (for the multi-start search).
+    Sets ``uv`` in place.
+    """
+    m = seam.size
+    open_ = np.zeros(m, dtype=bool)
+    for axis in (0, 1):
+        on = (seam == axis) | (seam == 2)
+        if not on.any():
+            continue
+        if on.all():
+            open_ |= on
+            continue
+        # a cyclic chain is rotated to start off the seam, so that no run wraps around
+        shift = int(np.flatnonzero(~on)[0]) if cyclic else 0
+        order = np.roll(np.arange(m), -shift)
+        mask = on[order]
+        edges = np.diff(np.r_[0, mask.astype(np.int8), 0])
+        for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)):  # runs [a, b) of order
+            neighbours = [order[k % m] for k in (a - 1, b) if cyclic or 0 <= k < m]
+            sides = {bool(uv[k, axis] - lo[axis] < hi[axis] - uv[k, axis]) for k in neighbours}
+            run = order[a:b]
+            if len(sides) != 1:
+                open_[run] = True
+            else:
+                uv[run, axis] = lo[axis] if sides.pop() else hi[axis]
+    return open_
