@@ -192,9 +192,19 @@ def _newton_project(evaluate, pts, x, lo, hi, tol, max_iter, size):
 
 
 def _c0_edges(knots: np.ndarray, degree: int, lo: float, hi: float) -> np.ndarray:
-    """``[lo, creases..., hi]``: knots of multiplicity >= degree (C0 or worse) inside (lo, hi)."""
+    """``[lo, creases..., hi]``: knots of multiplicity >= degree (C0 or worse) inside (lo, hi).
+
+    Knots less than ``1e-12 (hi - lo)`` apart count as one knot (their multiplicities
+    added; rounding noise in files, such as ``-5e-16`` next to ``0``), and creases
+    that close to ``lo`` or ``hi`` are left out: a cell of that width would hold
+    the iteration of a point in it to steps no longer than the cell.
+    """
     values, counts = np.unique(knots, return_counts=True)
-    return np.r_[lo, values[(counts >= degree) & (values > lo) & (values < hi)], hi]
+    eps = 1e-12 * (hi - lo)
+    cluster = np.r_[0, np.cumsum(np.diff(values) > eps)]
+    last = np.r_[np.flatnonzero(np.diff(cluster)), values.size - 1]  # each cluster's largest knot
+    values, counts = values[last], np.add.reduceat(counts, np.r_[0, last[:-1] + 1])
+    return np.r_[lo, values[(counts >= degree) & (values > lo + eps) & (values < hi - eps)], hi]
 
 
 def _project_cells(evaluate, pts, seeds, edges, tol, max_iter, size, owner=None):
