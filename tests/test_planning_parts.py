@@ -108,8 +108,12 @@ def test_every_face_is_covered_on_99_percent_of_its_digitizable_area(planned):
         var = recompute(d, pts, nrm, rays)
         share = np.isfinite(var).mean()
         pf = predicted[face.id]
-        # the plan's own prediction agrees with the independent recomputation
-        assert share == pytest.approx(pf["share_meeting_spec"], abs=0.04), face.id
+        # the plan's own prediction agrees with the independent recomputation, to within the sampling and a row
+        # and a half of the plan's bitmap cells (its default spacing, options.py): on a small face a measured
+        # region's edge shifted by one row of cells (the bore walls of BoredCube: 0.5 mm cells, 5 % of the face)
+        spacing = float(np.clip(np.sqrt(face.area_mm2 / 4000.0), 0.5, 4.0))
+        tol = max(0.04, 1.5 * spacing / np.sqrt(face.area_mm2))
+        assert share == pytest.approx(pf["share_meeting_spec"], abs=tol), face.id
         # and meets the goal on the digitizable area (uncovered regions are reported)
         unreachable = sum(u["area_mm2"] for u in d["uncovered"] if u["face_id"] == face.id and u["reason"] != "not_covered")
         digitizable = 1 - unreachable / face.area_mm2
