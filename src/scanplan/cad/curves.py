@@ -363,6 +363,8 @@ def _decode_entity(iges: IgesFile, de: int, stack: tuple[int, ...]) -> IgesCurve
         local = decoder(iges, de, stack)
     except GeometryError as exc:
         raise iges.error(f"entity type {t}: {exc}", entity=de) from exc
+    if entry.entity_type != 124 and not entry.transform:
+        return local  # no transform pointer: the identity (entity_transform's own shortcut)
     matrix = entity_transform(iges, de)
     if np.array_equal(matrix, _IDENTITY):
         return local
@@ -372,6 +374,8 @@ def _decode_entity(iges: IgesFile, de: int, stack: tuple[int, ...]) -> IgesCurve
 
 _IDENTITY = np.eye(4)
 _IDENTITY.setflags(write=False)
+_LINE_KNOTS = np.array([0.0, 0.0, 1.0, 1.0])  # IGES 110: t in [0, 1]
+_LINE_KNOTS.setflags(write=False)
 
 
 def _transformed(curve: NurbsCurve, matrix: np.ndarray) -> NurbsCurve:
@@ -532,8 +536,9 @@ def _decode_line(iges: IgesFile, de: int, stack: tuple[int, ...]) -> IgesCurve:
         raise _not_supported(iges, de, f"line form {entry.form} (expected 0, 1 or 2)")
     if np.array_equal(p1, p2):
         raise iges.error("line has coincident end points", entity=de)
-    curve = conversion.line_segment(p1, p2)
-    s0, s1 = curve.domain
+    # conversion.line_segment without its checks: reals() gave two finite 3-vectors
+    curve = NurbsCurve(1, _LINE_KNOTS, np.stack([p1, p2]), np.ones(2))
+    s0, s1 = 0.0, 1.0
     return IgesCurve(de, 110, (curve,), np.array([0.0, 1.0]), (_affine_map(0.0, 1.0, s0, s1),))
 
 

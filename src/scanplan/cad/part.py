@@ -267,7 +267,8 @@ def load_part(path: str | os.PathLike, *, tolerance_mm: float | None = None) -> 
                 surface, domain = _flip_u(surface, geom.domain)
             else:
                 domain = geom.domain
-            domain = TrimmedDomain(domain.outer, domain.holes, tolerance_mm=domain.tolerance_mm * factor)
+            if factor != 1.0:
+                domain = TrimmedDomain(domain.outer, domain.holes, tolerance_mm=domain.tolerance_mm * factor)
         except (IgesError, GeometryError) as exc:
             warns.append(f"face DE {ref.entity} (type {ref.entity_type}) left out: {_reason(exc)}")
             continue
