@@ -102,10 +102,20 @@ def _neighbour_seeds(pts: np.ndarray, anchors: np.ndarray, anchor_uv: np.ndarray
     return rest, anchor_uv[pick]
 
 
-def _newton_batch(members, items, tol, max_iter):
+def _member_edges(members: SurfaceSet, boxes: list) -> list[list[np.ndarray]]:
+    """Per parameter, per member: ``[lo, creases..., hi]`` of its box (:func:`~scanplan.geometry.projection._c0_edges`)."""
+    return [
+        [_c0_edges(s.knots_u, s.degree_u, lo[0], hi[0]) for s, (lo, hi) in zip(members.surfaces, boxes)],
+        [_c0_edges(s.knots_v, s.degree_v, lo[1], hi[1]) for s, (lo, hi) in zip(members.surfaces, boxes)],
+    ]
+
+
+def _newton_batch(members, items, edges, tol, max_iter):
     """Newton iteration of several surfaces' points from given seeds, in one batch.
 
-    ``members`` is a :class:`~scanplan.geometry.surface_sets.SurfaceSet`; ``items`` holds per member ``(points (m, 3), lo, hi, seeds (m k, 2), k)``;
+    ``members`` is a :class:`~scanplan.geometry.surface_sets.SurfaceSet`, ``edges``
+    per parameter the members' cell edges (:func:`_member_edges`); ``items`` holds
+    per member ``(points (m, 3), lo, hi, seeds (m k, 2), k)``;
     returns per item ``(uv (m, 2), xyz (m, 3), dist (m,))``, the best of each point's ``k`` starts.
     """
     if sum(pts.shape[0] for pts, _, _, _, _ in items) == 0:
@@ -116,10 +126,6 @@ def _newton_batch(members, items, tol, max_iter):
     rep = np.concatenate([np.repeat(pts, k, axis=0) for pts, _, _, _, k in items])
     seeds = np.concatenate([s.reshape(-1, 2) for _, _, _, s, _ in items])
     size = np.repeat(np.array([_net_size(s) for s in surfaces]), counts)
-    edges = [
-        [_c0_edges(s.knots_u, s.degree_u, lo[0], hi[0]) for s, (_, lo, hi, _, _) in zip(surfaces, items)],
-        [_c0_edges(s.knots_v, s.degree_v, lo[1], hi[1]) for s, (_, lo, hi, _, _) in zip(surfaces, items)],
-    ]
 
     def evaluate(uv: np.ndarray, order: int, rows: np.ndarray):
         return _newton_terms(members.derivatives(owner[rows], uv[:, 0], uv[:, 1], order, total=order), order)
@@ -213,13 +219,14 @@ def closest_points_along_chains(
     for _, pts, lo, hi, anchors, grid in work:
         seeds, k = _coarse_seeds(*grid, pts[anchors])
         first.append((pts[anchors], lo, hi, seeds, k))
-    anchor_results = _newton_batch(members, first, tol, max_iter)
+    edges = _member_edges(members, [(lo, hi) for _, _, lo, hi, _, _ in work])
+    anchor_results = _newton_batch(members, first, edges, tol, max_iter)
     second, between = [], []
     for (_, pts, lo, hi, anchors, _), (anchor_uv, _, _) in zip(work, anchor_results):
         rest, seeds = _neighbour_seeds(pts, anchors, anchor_uv)
         between.append(rest)
         second.append((pts[rest], lo, hi, seeds, 1))
-    rest_results = _newton_batch(members, second, tol, max_iter)
+    rest_results = _newton_batch(members, second, edges, tol, max_iter)
     redo = []
     assembled = []
     for (i, pts, _, _, anchors, _), (a_uv, a_xyz, a_dist), rest, (r_uv, r_xyz, r_dist) in zip(
@@ -230,8 +237,8 @@ def closest_points_along_chains(
         uv[rest], xyz[rest], dist[rest] = r_uv, r_xyz, r_dist
         results[i] = (uv, xyz, dist)
         assembled.append((uv, xyz, dist))
-    for (_, _, lo, hi, _, _), surface, (uv, _, _) in zip(work, members.surfaces, assembled):
-        _snap_to_edges(uv, surface, lo, hi)
+    for j, (_, _, lo, hi, _, _), (uv, _, _) in zip(range(len(work)), work, assembled):
+        _snap_to_edges(uv, (edges[0][j], edges[1][j]), lo, hi)
     on_seam = _on_seams(members, [(lo, hi) for _, _, lo, hi, _, _ in work], assembled, accept_distance)
     for (i, pts, lo, hi, _, _), (uv, _, dist), seam in zip(work, assembled, on_seam):
         if seams_by_continuity:
@@ -244,7 +251,7 @@ def closest_points_along_chains(
     # second try: the points astray from their own three nearest samples of the coarse grid
     retry = _newton_batch(
         members, [(p, lo, hi, *_coarse_seeds(*grid, p)) for (_, p, _), (_, _, lo, hi, _, grid) in zip(redo, work)],
-        tol, max_iter,
+        edges, tol, max_iter,
     )
     retry_seam = _on_seams(members, [(lo, hi) for _, _, lo, hi, _, _ in work], retry, accept_distance)
     kept = []
@@ -266,8 +273,10 @@ def closest_points_along_chains(
     return results
 
 
-def _snap_to_edges(uv: np.ndarray, surface: NurbsSurface, lo: np.ndarray, hi: np.ndarray) -> None:
+def _snap_to_edges(uv: np.ndarray, edges: tuple[np.ndarray, np.ndarray], lo: np.ndarray, hi: np.ndarray) -> None:
     """Put parameters within ``1e-9`` of the box width from a crease or a box side on it, in place.
+
+    ``edges`` are the box's ``[lo, creases..., hi]`` per parameter.
 
     The multi-start search finds a point on a knot line exactly there (its seeds
     include the knots); a start from a neighbour stops within the Newton
@@ -275,10 +284,9 @@ def _snap_to_edges(uv: np.ndarray, surface: NurbsSurface, lo: np.ndarray, hi: np
     gets a sliver span.  The move is at most ``1e-9`` of the box in parameters
     (the surface points and distances returned are those before it).
     """
-    for a, (knots, degree) in enumerate(((surface.knots_u, surface.degree_u), (surface.knots_v, surface.degree_v))):
-        edges = _c0_edges(knots, degree, lo[a], hi[a])
-        nearest = np.clip(np.searchsorted(edges, uv[:, a]), 1, edges.size - 1)
-        below, above = edges[nearest - 1], edges[nearest]
+    for a, e in enumerate(edges):
+        nearest = np.clip(np.searchsorted(e, uv[:, a]), 1, e.size - 1)
+        below, above = e[nearest - 1], e[nearest]
         pick = np.where(uv[:, a] - below < above - uv[:, a], below, above)
         close = np.abs(uv[:, a] - pick) <= 1e-9 * (hi[a] - lo[a])
         uv[close, a] = pick[close]

@@ -201,9 +201,11 @@ def _c0_edges(knots: np.ndarray, degree: int, lo: float, hi: float) -> np.ndarra
     """
     values, counts = np.unique(knots, return_counts=True)
     eps = 1e-12 * (hi - lo)
-    cluster = np.r_[0, np.cumsum(np.diff(values) > eps)]
-    last = np.r_[np.flatnonzero(np.diff(cluster)), values.size - 1]  # each cluster's largest knot
-    values, counts = values[last], np.add.reduceat(counts, np.r_[0, last[:-1] + 1])
+    gaps = np.diff(values)
+    if gaps.size and gaps.min() <= eps:
+        cluster = np.r_[0, np.cumsum(gaps > eps)]
+        last = np.r_[np.flatnonzero(np.diff(cluster)), values.size - 1]  # each cluster's largest knot
+        values, counts = values[last], np.add.reduceat(counts, np.r_[0, last[:-1] + 1])
     return np.r_[lo, values[(counts >= degree) & (values > lo + eps) & (values < hi - eps)], hi]
 
 
