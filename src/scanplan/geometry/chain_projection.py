@@ -61,8 +61,9 @@ def _coarse_grid(surface: NurbsSurface, lo: np.ndarray, hi: np.ndarray, reach: f
     The grid is the 33 even lines per direction plus the knots inside the box
     (:func:`scanplan.geometry.projection._start_lines`).
     """
-    gu = _start_lines(surface.knots_u, lo[0], hi[0], 33)
-    gv = _start_lines(surface.knots_v, lo[1], hi[1], 33)
+    n_u, n_v = surface.weights.shape
+    gu = _start_lines(surface.knots_u, lo[0], hi[0], min(33, 8 * n_u + 1))
+    gv = _start_lines(surface.knots_v, lo[1], hi[1], min(33, 8 * n_v + 1))
     samples = surface_grid_derivatives(surface, gu, gv, 0)[:, :, 0, 0]
     if not np.all(np.isfinite(samples)):
         raise GeometryError("closest_points_along_chains: the surface overflows (non-finite sample points)")
@@ -87,7 +88,8 @@ def _coarse_seeds(gu: np.ndarray, gv: np.ndarray, samples: np.ndarray, pts: np.n
 
 def _anchors(m: int, stride: int) -> np.ndarray:
     """Indices ``0, stride, 2 stride, ..., m - 1`` of a chain of ``m`` points."""
-    return np.unique(np.r_[np.arange(0, m, stride), m - 1])
+    anchors = np.arange(0, m, stride)
+    return anchors if anchors[-1] == m - 1 else np.append(anchors, m - 1)
 
 
 def _neighbour_seeds(pts: np.ndarray, anchors: np.ndarray, anchor_uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -248,9 +250,13 @@ def closest_points_along_chains(
             seam = seam >= 0
         far = np.flatnonzero(~(dist <= accept_distance) | seam)
         redo.append((i, pts[far], far))
+    if not any(far.size for _, _, far in redo):
+        return results
     # second try: the points astray from their own three nearest samples of the coarse grid
+    none = (np.empty((0, 2)), 1)
     retry = _newton_batch(
-        members, [(p, lo, hi, *_coarse_seeds(*grid, p)) for (_, p, _), (_, _, lo, hi, _, grid) in zip(redo, work)],
+        members,
+        [(p, lo, hi, *(_coarse_seeds(*grid, p) if p.shape[0] else none)) for (_, p, _), (_, _, lo, hi, _, grid) in zip(redo, work)],
         edges, tol, max_iter,
     )
     retry_seam = _on_seams(members, [(lo, hi) for _, _, lo, hi, _, _ in work], retry, accept_distance)

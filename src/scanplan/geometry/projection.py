@@ -206,7 +206,8 @@ def _c0_edges(knots: np.ndarray, degree: int, lo: float, hi: float) -> np.ndarra
         cluster = np.r_[0, np.cumsum(gaps > eps)]
         last = np.r_[np.flatnonzero(np.diff(cluster)), values.size - 1]  # each cluster's largest knot
         values, counts = values[last], np.add.reduceat(counts, np.r_[0, last[:-1] + 1])
-    return np.r_[lo, values[(counts >= degree) & (values > lo + eps) & (values < hi - eps)], hi]
+    inner = values[(counts >= degree) & (values > lo + eps) & (values < hi - eps)]
+    return np.concatenate(([lo], inner, [hi]))
 
 
 def _project_cells(evaluate, pts, seeds, edges, tol, max_iter, size, owner=None):
@@ -301,7 +302,7 @@ def _finish(values: np.ndarray, pts: np.ndarray, params: np.ndarray, m: int, k: 
 def _start_lines(knots: np.ndarray, lo: float, hi: float, count: int) -> np.ndarray:
     """``count`` even parameters on ``[lo, hi]`` plus the knots inside (where kinks can be)."""
     inner = knots[(knots > lo) & (knots < hi)]
-    return np.unique(np.r_[np.linspace(lo, hi, count), inner])
+    return np.unique(np.concatenate((np.linspace(lo, hi, count), inner)))
 
 
 def _even_lines(params: np.ndarray, chords: np.ndarray, count: int) -> np.ndarray:
