@@ -6,8 +6,8 @@ from the three nearest samples of a dense grid (what
 :func:`scanplan.geometry.projection.closest_points_on_surfaces` does, at the cost
 of a grid of up to 257 x 257 samples and a k-d tree per surface), every
 ``stride``-th point of a chain (an anchor, the last point included) starts from
-its three nearest samples of the coarse grid alone (33 lines plus the knots per
-direction), and every other point starts once, from the result of the nearer (in
+its three nearest samples of a coarse grid alone (8 lines per control point, at
+most 33, plus the knots per direction), and every other point starts once, from the result of the nearer (in
 model space) of its two neighbouring anchors.  The Newton iteration itself is the
 one of :mod:`scanplan.geometry.projection` (The NURBS Book, section 6.1).
 
@@ -58,7 +58,7 @@ def _coarse_grid(surface: NurbsSurface, lo: np.ndarray, hi: np.ndarray, reach: f
     """The coarse grid ``(gu, gv, samples (n_u, n_v, 3))`` over the box, and whether the
     surface meets itself across the box (its first and last grid lines within ``reach``).
 
-    The grid is the 33 even lines per direction plus the knots inside the box
+    The grid is 8 even lines per control point (at most 33) per direction plus the knots inside the box
     (:func:`scanplan.geometry.projection._start_lines`).
     """
     n_u, n_v = surface.weights.shape
