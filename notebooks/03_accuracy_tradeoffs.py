@@ -52,14 +52,18 @@ print(f"face {FACE}: {face.area_mm2:.1f} mm^2, extent {np.round(face.bbox_mm[3:]
 # ## Specified accuracy
 #
 # The face is planned for a range of specifications, from loose (only
-# coverage asked) down to just above the sensor's floor of 3.26 um.
+# coverage asked) down to just above the sensor's floor of 3.26 um, with the
+# paper's passes alone (`polish_rounds=0`; by default the planner also lays
+# polishing stations where cells stay more than 5 % above their accuracy floor).
 # `share_meeting_spec` is the share of the face's area predicted to meet
 # the specification; the uncovered area is broken down by reason.
 
 # %%
 def plan_face(**options):
-    """The plan of the studied face alone (the whole part still forms the reach sphere)."""
-    return scanplan.plan_part(part, sensor, scanplan.PlanOptions(**options), faces=[FACE])
+    """The plan of the studied face alone (the whole part still forms the reach sphere), the paper's passes
+    only: no polishing stations (those are laid where cells stay well above their accuracy floor whatever
+    the specification, and would blur what the specification and the spacing do)."""
+    return scanplan.plan_part(part, sensor, scanplan.PlanOptions(polish_rounds=0, **options), faces=[FACE])
 
 
 specs_um = [None, 4.2, 4.0, 3.8, 3.7, 3.6, 3.5, 3.45, 3.4, 3.35, 3.3]
