@@ -117,7 +117,8 @@ def test_every_face_is_covered_on_99_percent_of_its_digitizable_area(planned):
         # and meets the goal on the digitizable area (uncovered regions are reported)
         unreachable = sum(u["area_mm2"] for u in d["uncovered"] if u["face_id"] == face.id and u["reason"] != "not_covered")
         digitizable = 1 - unreachable / face.area_mm2
-        assert share >= 0.99 * digitizable - 0.03, face.id
+        # (within the same tolerance: the edge of the measured region on the bitmap against random samples)
+        assert share >= 0.99 * digitizable - max(0.03, tol), face.id
 
 
 def test_predicted_sigma_is_the_models_and_never_below_its_floor(planned):
