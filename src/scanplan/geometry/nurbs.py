@@ -579,16 +579,24 @@ def _surface_ders(
     # the (p + 1) x (q + 1) control columns of every parameter pair in one gather: (4, p + 1, q + 1, m)
     start = (iu[None, :] + np.arange(p + 1)[:, None]) * n_v + iv[None, :]
     gathered = columns.take(start[:, None, :] + np.arange(q + 1)[None, :, None], axis=1)
-    # rows[k, c, a] = sum_b N_b^(k)(v) Pw[a, b]: the inner sum of A3.6, b in order
+    aw = _contract_gathered(nu, nv, gathered, p, q)
+    if order == 0:
+        return np.ascontiguousarray((aw[0, 0, :3] / aw[0, 0, 3:]).T)[:, None, None, :]
+    return np.ascontiguousarray(np.moveaxis(_rational_surface(aw, total), -1, 0))
+
+
+def _contract_gathered(nu: np.ndarray, nv: np.ndarray, gathered: np.ndarray, p: int, q: int) -> np.ndarray:
+    """The sums of A3.6 over gathered control columns: ``Aw[k, l] = sum_a N_a^(k)(u) sum_b N_b^(l)(v) Pw[a, b]``.
+
+    ``nu`` (K + 1, p + 1, m), ``nv`` (L + 1, q + 1, m), ``gathered`` (4, p + 1, q + 1, m);
+    returns (K + 1, L + 1, 4, m), the terms added in order of ``b`` then ``a``."""
     rows = nv[:, 0, None, None, :] * gathered[None, :, :, 0]  # (L + 1, 4, p + 1, m)
     for b in range(1, q + 1):
         rows += nv[:, b, None, None, :] * gathered[None, :, :, b]
     aw = nu[:, 0, None, None, :] * rows[None, :, :, 0]  # (K + 1, L + 1, 4, m)
     for a in range(1, p + 1):
         aw += nu[:, a, None, None, :] * rows[None, :, :, a]
-    if order == 0:
-        return np.ascontiguousarray((aw[0, 0, :3] / aw[0, 0, 3:]).T)[:, None, None, :]
-    return np.ascontiguousarray(np.moveaxis(_rational_surface(aw, total), -1, 0))
+    return aw
 
 
 def surface_derivatives(surface: NurbsSurface, u: np.ndarray, v: np.ndarray, order: int = 1) -> np.ndarray:

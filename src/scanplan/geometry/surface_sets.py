@@ -14,7 +14,7 @@ from functools import cached_property
 import numpy as np
 
 from scanplan.errors import GeometryError
-from scanplan.geometry.nurbs import NurbsSurface, _basis_ders, _basis_values, _rational_surface
+from scanplan.geometry.nurbs import NurbsSurface, _basis_ders, _basis_values, _contract_gathered, _rational_surface
 
 __all__ = ["SurfaceSet"]
 
@@ -142,12 +142,7 @@ class SurfaceSet:
         nv_rows = n_v[which]
         base = (iu[None, :] + np.arange(p + 1)[:, None]) * nv_rows[None, :] + iv[None, :] + ctrl_start[which][None, :]
         gathered = columns.take(base[:, None, :] + np.arange(q + 1)[None, :, None], axis=1)  # (4, p + 1, q + 1, m)
-        rows = nv[:, 0, None, None, :] * gathered[None, :, :, 0]  # (L + 1, 4, p + 1, m)
-        for b in range(1, q + 1):
-            rows += nv[:, b, None, None, :] * gathered[None, :, :, b]
-        aw = nu[:, 0, None, None, :] * rows[None, :, :, 0]  # (K + 1, L + 1, 4, m)
-        for a in range(1, p + 1):
-            aw += nu[:, a, None, None, :] * rows[None, :, :, a]
+        aw = _contract_gathered(nu, nv, gathered, p, q)
         if order == 0:
             return np.ascontiguousarray((aw[0, 0, :3] / aw[0, 0, 3:]).T)[:, None, None, :]
         return np.moveaxis(_rational_surface(aw, total), -1, 0)
