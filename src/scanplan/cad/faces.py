@@ -15,6 +15,7 @@ the NURBS parameters.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -556,7 +557,12 @@ def _agrees(
     idx = np.unique(np.linspace(0, polyline.shape[0] - 1, probes).round().astype(int))
     q = polyline[idx]
     if model.shape[0] <= _BRUTE_NEAREST:
-        near = np.argmin(np.sum((q[:, None, :] - model[None, :, :]) ** 2, axis=2), axis=1)
+        # squared distances summed coordinate by coordinate, as np.sum adds the three
+        columns = np.ascontiguousarray(model.T)
+        d2 = np.square(q[:, :1] - columns[0])
+        for k in range(1, model.shape[1]):
+            d2 += np.square(q[:, k : k + 1] - columns[k])
+        near = np.argmin(d2, axis=1)
     else:
         from scipy.spatial import cKDTree
 
@@ -664,6 +670,17 @@ def _loop_508(iges: IgesFile, de: int, sdef, tolerance: float) -> list[_Piece]:
     return _project_polylines(iges, _polylines_of(iges, edges, tolerance), sdef)
 
 
+def _distances(points: np.ndarray, to: np.ndarray) -> np.ndarray:
+    """Euclidean distances of points ``(..., 3)`` to one point, as :func:`np.linalg.norm` over the last axis."""
+    return np.sqrt(np.add.reduce(np.square(points - to), axis=-1))
+
+
+def _gap(a: np.ndarray, b: np.ndarray) -> float:
+    """The distance of two points, as :func:`np.linalg.norm` of their difference gives it."""
+    d = a - b
+    return math.sqrt(d.dot(d))
+
+
 def _chain(pieces: list[_Piece], join_tol: float) -> _Piece:
     """Concatenate pieces into one closed loop, in whatever order and direction they come.
 
@@ -675,28 +692,24 @@ def _chain(pieces: list[_Piece], join_tol: float) -> _Piece:
     pieces = [pc for pc in pieces if pc.xyz.shape[0] >= 2]
     if not pieces:
         raise GeometryError("a boundary loop with no curves")
+    ends = np.array([[pc.xyz[0], pc.xyz[-1]] for pc in pieces])  # (n, 2, 3): start and stop of each piece
     first = pieces[0]
-    rest = pieces[1:]
+    rest = list(range(1, len(pieces)))
     if rest:
         # orient the first piece so that its end leads on to the nearest other piece
-        ends = np.array([[pc.xyz[0], pc.xyz[-1]] for pc in rest]).reshape(-1, 3)
-        d_end = np.linalg.norm(ends - first.xyz[-1], axis=1).min()
-        d_start = np.linalg.norm(ends - first.xyz[0], axis=1).min()
-        if d_start < d_end:
+        others = ends[1:].reshape(-1, 3)
+        if _distances(others, first.xyz[0]).min() < _distances(others, first.xyz[-1]).min():
             first = _Piece(first.xyz[::-1], first.uv[::-1])
     xyz = [first.xyz]
     uv = [first.uv]
     end = first.xyz[-1]
     while rest:
-        starts = np.array([pc.xyz[0] for pc in rest])
-        stops = np.array([pc.xyz[-1] for pc in rest])
-        ds = np.linalg.norm(starts - end, axis=1)
-        de = np.linalg.norm(stops - end, axis=1)
-        k = int(np.argmin(np.minimum(ds, de)))
-        pc = rest.pop(k)
-        if de[k] < ds[k]:
+        d = _distances(ends[rest], end)  # (r, 2): to the starts and to the stops
+        k = int(np.argmin(np.minimum(d[:, 0], d[:, 1])))
+        pc = pieces[rest.pop(k)]
+        if d[k, 1] < d[k, 0]:
             pc = _Piece(pc.xyz[::-1], pc.uv[::-1])
-        if np.linalg.norm(pc.xyz[0] - end) <= join_tol:
+        if _gap(pc.xyz[0], end) <= join_tol:
             xyz.append(pc.xyz[1:])
             uv.append(pc.uv[1:])
         else:
@@ -705,7 +718,7 @@ def _chain(pieces: list[_Piece], join_tol: float) -> _Piece:
         end = pc.xyz[-1]
     xyz_all = np.concatenate(xyz)
     uv_all = np.concatenate(uv)
-    if xyz_all.shape[0] > 2 and np.linalg.norm(xyz_all[-1] - xyz_all[0]) <= join_tol:
+    if xyz_all.shape[0] > 2 and _gap(xyz_all[-1], xyz_all[0]) <= join_tol:
         xyz_all, uv_all = xyz_all[:-1], uv_all[:-1]
     return _Piece(xyz_all, uv_all)
 
