@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from scanplan.errors import GeometryError
-from scanplan.geometry.discretize import adaptive_parameters, adaptive_parameters_many
+from scanplan.geometry.discretize import adaptive_parameters, adaptive_parameters_many, adaptive_samples_many
 
 
 def circle(radius):
@@ -79,3 +79,19 @@ def test_many_checks_every_curve():
     with pytest.raises(GeometryError):  # the point budget holds per curve
         adaptive_parameters_many(lambda t, o: circle(1.0)(t), [[0.0, 1.0], [0.0, 6.0]], 1e-12, max_points=100)
     assert adaptive_parameters_many(lambda t, o: circle(1.0)(t), [], 1e-3) == []
+
+
+@pytest.mark.parametrize("breaks", [[[0.0, np.pi, 2 * np.pi]], [[0.0, np.pi], [0.5, 2.0], [1.0, 1.5, 4.0]]])
+def test_samples_are_the_points_of_the_parameters(breaks):
+    """The points kept while refining are those ``evaluate`` gives at the parameters returned."""
+    radii = np.array([50.0, 0.3, 7.0])
+
+    def evaluate(t, owner):
+        return radii[owner, None] * np.stack([np.cos(t), np.sin(t)], axis=1)
+
+    ts, points = adaptive_samples_many(evaluate, breaks, 1e-4)
+    assert [t.size for t in ts] == [p.shape[0] for p in points]
+    for i, (t, p, expected) in enumerate(zip(ts, points, adaptive_parameters_many(evaluate, breaks, 1e-4))):
+        np.testing.assert_array_equal(t, expected)
+        np.testing.assert_array_equal(p, evaluate(t, np.full(t.size, i)))
+    assert adaptive_samples_many(evaluate, [], 1e-3) == ([], [])

@@ -28,7 +28,7 @@ from scanplan.cad.transforms import entity_transform
 from scanplan.cad.trim_domains import _assemble_domain, _closed_periods, _fix_singular, _moved_seam, _scale, _unwrap
 from scanplan.errors import GeometryError, IgesError, ScanplanError
 from scanplan.geometry.curve_sets import CurveSet, curve_points_many
-from scanplan.geometry.discretize import adaptive_parameters_many
+from scanplan.geometry.discretize import adaptive_samples_many
 from scanplan.geometry.nurbs import NurbsCurve, NurbsSurface, curve_points
 from scanplan.geometry.trim import TrimmedDomain
 
@@ -87,11 +87,9 @@ def _discretize_model_curve(curves: list[NurbsCurve], tolerance: float) -> list[
         return []
     dim = dims.pop()
     batch = CurveSet(tuple(curves))
-    ts = adaptive_parameters_many(
+    return adaptive_samples_many(
         lambda s, owner: _by_curve(batch, s, owner, dim), [_breaks(c) for c in curves], tolerance
-    )
-    owner = np.repeat(np.arange(len(curves)), [t.size for t in ts])
-    return np.split(batch.points(owner, np.concatenate(ts)), np.cumsum([t.size for t in ts])[:-1])
+    )[1]
 
 
 def _cached_polylines(iges: IgesFile, curves: list[NurbsCurve], tolerance: float) -> list[np.ndarray]:
@@ -235,7 +233,7 @@ def prepare_boundaries(iges: IgesFile, refs: list[FaceRef], tolerance: float) ->
 def _discretize_ahead(iges: IgesFile, plans: list, tolerance: float) -> None:
     """Discretize ahead, all in one batch, the model-space boundary curves of all faces.
 
-    The adaptive refinement (:func:`scanplan.geometry.discretize.adaptive_parameters_many`)
+    The adaptive refinement (:func:`scanplan.geometry.discretize.adaptive_samples_many`)
     then runs its rounds once for the whole file instead of once per face; every
     polyline is the one its curve gets alone, and :func:`build_face` finds them in
     the file's memo (:func:`_cached_polylines`).  Entities that cannot be read or
@@ -336,13 +334,11 @@ def _discretize_parameter_curve(curves: list[NurbsCurve], sdef, tolerance: float
     def to_model(s, owner):
         return sdef.points(sdef.from_iges_parameters(_by_curve(batch, s, owner, 2)))
 
-    ts = adaptive_parameters_many(to_model, [_breaks(c) for c in curves], tolerance)
-    # the final points of all curves in one evaluation (each is mapped on its own)
+    ts, xyz = adaptive_samples_many(to_model, [_breaks(c) for c in curves], tolerance)
+    # the final parameters of all curves in one evaluation (each is mapped on its own)
     owner = np.repeat(np.arange(len(curves)), [t.size for t in ts])
     uv = sdef.from_iges_parameters(_by_curve(batch, np.concatenate(ts), owner, 2))
-    xyz = sdef.points(uv)
-    cuts = np.cumsum([t.size for t in ts])[:-1]
-    return list(zip(np.split(xyz, cuts), np.split(uv, cuts)))
+    return list(zip(xyz, np.split(uv, np.cumsum([t.size for t in ts])[:-1])))
 
 
 def _model_polylines(iges: IgesFile, de: int, tolerance: float, reverse: bool = False) -> list[np.ndarray]:
@@ -447,14 +443,12 @@ def _param_pieces_ahead(iges: IgesFile, requests: list[tuple[int, object]], tole
         return surfaces.derivatives(face_of[owner], uv[:, 0], uv[:, 1], 0)[:, 0, 0]
 
     try:
-        ts = adaptive_parameters_many(to_model, [_breaks(c) for c in flat], tolerance)
+        ts, xyz = adaptive_samples_many(to_model, [_breaks(c) for c in flat], tolerance)
     except GeometryError:
         return
     owner = np.repeat(np.arange(len(flat)), [t.size for t in ts])
     uv = _by_curve(batch, np.concatenate(ts), owner, 2)
-    xyz = surfaces.derivatives(face_of[owner], uv[:, 0], uv[:, 1], 0)[:, 0, 0]
-    cuts = np.cumsum([t.size for t in ts])[:-1]
-    pairs = iter(zip(np.split(xyz, cuts), np.split(uv, cuts)))
+    pairs = iter(zip(xyz, np.split(uv, np.cumsum([t.size for t in ts])[:-1])))
     for key, curves, _ in todo:
         own = [next(pairs) for _ in curves]
         memo[key] = tuple(_Piece(p, q) for p, q in own if p.shape[0] >= 2)

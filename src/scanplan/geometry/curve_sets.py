@@ -82,6 +82,16 @@ class CurveSet:
             groups[int(p)] = (members, knots, keys, knot_start, columns, ctrl_start, limits)
         return groups
 
+    @cached_property
+    def _membership(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per curve, (n,) int each: the number of its degree's group (in :attr:`_groups` order) and its place there."""
+        group_of = np.empty(len(self.curves), dtype=np.intp)
+        position = np.empty(len(self.curves), dtype=np.intp)
+        for g, (members, *_) in enumerate(self._groups.values()):
+            group_of[members] = g
+            position[members] = np.arange(members.size)
+        return group_of, position
+
     def points(self, index: np.ndarray, t: np.ndarray) -> np.ndarray:
         """Points ``curves[index[i]](t[i])``, (m, dim).
 
@@ -101,17 +111,17 @@ class CurveSet:
             raise GeometryError(f"CurveSet.points: indices must lie in [0, {len(self.curves) - 1}]")
         if not self.curves:
             return np.zeros((0, 3))
-        out = np.empty((t.size, self.curves[0].dim))
         groups = self._groups
         if len(groups) == 1:
             (p, group), = groups.items()
-            out[:] = self._group_points(group, index, t, p)
-            return out
-        for p, group in groups.items():
-            members = group[0]
-            rows = np.flatnonzero(np.isin(index, members))
+            return self._group_points(group, index, t, p)
+        out = np.empty((t.size, self.curves[0].dim))
+        group_of, position = self._membership
+        in_group = group_of[index]
+        for g, (p, group) in enumerate(groups.items()):
+            rows = np.flatnonzero(in_group == g)
             if rows.size:
-                out[rows] = self._group_points(group, np.searchsorted(members, index[rows]), t[rows], p)
+                out[rows] = self._group_points(group, position[index[rows]], t[rows], p)
         return out
 
     @staticmethod

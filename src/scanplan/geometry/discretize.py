@@ -104,6 +104,33 @@ def adaptive_parameters_many(
     list of (n_i,) float
         Per curve, increasing parameters from its first to its last break.
     """
+    return adaptive_samples_many(
+        evaluate, breaks, tolerance, per_interval=per_interval, max_rounds=max_rounds, max_points=max_points
+    )[0]
+
+
+def adaptive_samples_many(
+    evaluate: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    breaks: list[np.ndarray],
+    tolerance: float,
+    *,
+    per_interval: int = 4,
+    max_rounds: int = 30,
+    max_points: int = 200_000,
+) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """:func:`adaptive_parameters_many` with the points ``evaluate`` gave at the parameters.
+
+    Every kept parameter was evaluated while refining, so its point comes from
+    there instead of a second evaluation; arguments as for
+    :func:`adaptive_parameters_many`.
+
+    Returns
+    -------
+    parameters : list of (n_i,) float
+        Per curve, increasing parameters from its first to its last break.
+    points : list of (n_i, k) float
+        Per curve, ``evaluate`` at those parameters.
+    """
     breaks = [np.unique(np.asarray(b, dtype=float)) for b in breaks]
     if any(b.size < 2 for b in breaks):
         raise GeometryError("adaptive_parameters: a curve needs a parameter range of positive length")
@@ -111,7 +138,7 @@ def adaptive_parameters_many(
         raise GeometryError(f"adaptive_parameters: tolerance must be > 0, got {tolerance}")
     k = len(breaks)
     if k == 0:
-        return []
+        return [], []
     fractions = np.arange(per_interval) / per_interval
     starts = [np.append((b[:-1, None] + np.diff(b)[:, None] * fractions[None, :]).ravel(), b[-1]) for b in breaks]
     t = np.concatenate(starts)
@@ -126,7 +153,7 @@ def adaptive_parameters_many(
     a, b = t[:-1][inner], t[1:][inner]
     pa, pb = pts[:-1][inner], pts[1:][inner]
     owner = owner_t[:-1][inner]
-    accepted_t, accepted_owner = [t], [owner_t]
+    accepted_t, accepted_owner, accepted_pts = [t], [owner_t], [pts]
     total = sizes.copy()
     for _ in range(max_rounds):
         if a.size == 0:
@@ -146,17 +173,20 @@ def adaptive_parameters_many(
             )
         accepted_t.append(mid)
         accepted_owner.append(mid_owner)
+        accepted_pts.append(pm)
         a = np.concatenate([a[split], mid])
         b = np.concatenate([mid, b[split]])
         pa, pb = np.concatenate([pa[split], pm]), np.concatenate([pm, pb[split]])
         owner = np.concatenate([mid_owner, mid_owner])
-    all_t, all_owner = np.concatenate(accepted_t), np.concatenate(accepted_owner)
+    all_t, all_owner, all_pts = np.concatenate(accepted_t), np.concatenate(accepted_owner), np.concatenate(accepted_pts)
     if k == 1:
-        return [np.unique(all_t)]
+        t_sorted, first = np.unique(all_t, return_index=True)
+        return [t_sorted], [all_pts[first]]
     # per curve, its parameters sorted without repeats (np.unique of each), all in one sort
     order = np.lexsort((all_t, all_owner))
     t_sorted, owner_sorted = all_t[order], all_owner[order]
     keep = np.ones(t_sorted.size, dtype=bool)
     keep[1:] = (t_sorted[1:] != t_sorted[:-1]) | (owner_sorted[1:] != owner_sorted[:-1])
-    t_sorted, owner_sorted = t_sorted[keep], owner_sorted[keep]
-    return np.split(t_sorted, np.cumsum(np.bincount(owner_sorted, minlength=k))[:-1])
+    t_sorted, owner_sorted, pts_sorted = t_sorted[keep], owner_sorted[keep], all_pts[order[keep]]
+    cuts = np.cumsum(np.bincount(owner_sorted, minlength=k))[:-1]
+    return np.split(t_sorted, cuts), np.split(pts_sorted, cuts)
