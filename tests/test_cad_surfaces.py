@@ -473,3 +473,20 @@ def test_unsupported_surface_type_names_the_entity():
     assert info.value.entity == 1
     with pytest.raises(IgesError, match="radius"):
         decode_surface(iges, 3)
+
+
+def test_closed_b_splines_compared_together_as_each_alone():
+    """Edges of several B-spline definitions evaluated in one call close the same directions."""
+    from scanplan.cad.surface_defs import BSplineSurfaceDef
+    from scanplan.cad.trim_domains import _closed_periods, _closed_periods_many
+    from scanplan.geometry.conversion import cylinder_patch
+
+    def definition(de, sweep):
+        s = cylinder_patch(np.zeros(3), np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]), 2.0, (0.0, sweep), (0.0, 3.0))
+        return BSplineSurfaceDef(de, 128, np.eye(4), surface=s, natural_bounds=s.domain)
+
+    sdefs = [definition(1, TWO_PI), definition(2, 1.5), definition(3, TWO_PI)]
+    together = _closed_periods_many(sdefs)
+    alone = [_closed_periods(s) for s in sdefs]
+    assert [getattr(s, "closed_axes", ()) for s in together] == [getattr(s, "closed_axes", ()) for s in alone] == [(0,), (), (0,)]
+    assert [(s.period_u, s.period_v) for s in together] == [(s.period_u, s.period_v) for s in alone]

@@ -25,7 +25,15 @@ from scanplan.cad.sections import IgesFile
 from scanplan.cad.surfaces import decode_surface
 from scanplan.cad.topology import FaceRef, _int
 from scanplan.cad.transforms import entity_transform
-from scanplan.cad.trim_domains import _assemble_domain, _closed_periods, _fix_singular, _moved_seam, _scale, _unwrap
+from scanplan.cad.trim_domains import (
+    _assemble_domain,
+    _closed_periods,
+    _closed_periods_many,
+    _fix_singular,
+    _moved_seam,
+    _scale,
+    _unwrap,
+)
 from scanplan.errors import GeometryError, IgesError, ScanplanError
 from scanplan.geometry.curve_sets import CurveSet, curve_points_many
 from scanplan.geometry.discretize import adaptive_samples_many
@@ -228,6 +236,32 @@ def prepare_boundaries(iges: IgesFile, refs: list[FaceRef], tolerance: float) ->
     plans = _boundary_calls(iges, refs, tolerance)
     _discretize_ahead(iges, plans, tolerance)
     _project_ahead(iges, plans, tolerance)
+    _closed_ahead(iges, [surf_de for surf_de, _ in plans])
+
+
+def _closed_surface(iges: IgesFile, surf_de: int):
+    """A face's surface definition as its trim loops see it (:func:`_closed_periods`), once per file."""
+    sdef = decode_surface(iges, surf_de)
+    kept = iges.decoded.get(("closed periods", surf_de))
+    if kept is None or kept[0] is not sdef:
+        kept = iges.decoded[("closed periods", surf_de)] = (sdef, _closed_periods(sdef))
+    return kept[1]
+
+
+def _closed_ahead(iges: IgesFile, surfaces: list[int]) -> None:
+    """:func:`_closed_surface` of several surface entities, their B-spline edges compared in one
+    evaluation (:func:`_closed_periods_many`); surfaces that cannot be decoded are left to their faces."""
+    sdefs = {}
+    for de in dict.fromkeys(surfaces):
+        try:
+            sdef = decode_surface(iges, de)
+        except (IndexError, KeyError, TypeError, ScanplanError):
+            continue
+        kept = iges.decoded.get(("closed periods", de))
+        if kept is None or kept[0] is not sdef:
+            sdefs[de] = sdef
+    for (de, sdef), closed in zip(sdefs.items(), _closed_periods_many(list(sdefs.values()))):
+        iges.decoded[("closed periods", de)] = (sdef, closed)
 
 
 def _discretize_ahead(iges: IgesFile, plans: list, tolerance: float) -> None:
@@ -756,7 +790,7 @@ def _build_face(iges: IgesFile, ref: FaceRef, tolerance: float) -> FaceGeometry:
     if t == 144:
         surf_de, n1, n2, pto = _int(p[0]), _int(p[1]), _int(p[2]), _int(p[3])
         inner = [_int(x) for x in p[4 : 4 + n2]]
-        sdef = _closed_periods(decode_surface(iges, surf_de))
+        sdef = _closed_surface(iges, surf_de)
         prefer = sdef.entity_type == 128
         if n1 == 0 or pto == 0:
             natural_outer = True
@@ -768,14 +802,14 @@ def _build_face(iges: IgesFile, ref: FaceRef, tolerance: float) -> FaceGeometry:
         placement = entity_transform(iges, de)
     elif t == 143:
         surf_de, n = _int(p[1]), _int(p[2])
-        sdef = _closed_periods(decode_surface(iges, surf_de))
+        sdef = _closed_surface(iges, surf_de)
         prefer = sdef.entity_type == 128
         for q in p[3 : 3 + n]:
             loops_pieces.append(_boundary_141(iges, _int(q), sdef, tolerance, prefer))
         placement = entity_transform(iges, de)
     elif t == 510:
         surf_de, n, of = _int(p[0]), _int(p[1]), _int(p[2])
-        sdef = _closed_periods(decode_surface(iges, surf_de))
+        sdef = _closed_surface(iges, surf_de)
         for q in p[3 : 3 + n]:
             loops_pieces.append(_loop_508(iges, _int(q), sdef, tolerance))
         outer_index = 0 if of == 1 else None

@@ -344,46 +344,75 @@ class _ClosedNurbs:
         return getattr(self._sdef, name)
 
 
-def _closed_periods(sdef) -> object:
-    """Wrap a surface definition whose opposite edges coincide in a direction that is
-    not an analytic angle (a closed B-spline, a surface of revolution of a closed
-    curve): loops are then unwrapped across that seam too (:class:`_ClosedNurbs`)."""
+def _edge_samples(sdef) -> list[tuple[int, np.ndarray, np.ndarray]]:
+    """Where :func:`_closed_periods` compares opposite edges: per direction that is not
+    an analytic angle and is bounded both ways, ``(axis, first, last)`` with 9 parameter
+    pairs ``(9, 2)`` along the first and along the last edge across it."""
     b = sdef.bounds
-    checks = []
+    s = np.linspace(0.0, 1.0, 9)
+    samples = []
     for axis, period in ((0, sdef.period_u), (1, sdef.period_v)):
         lo, hi = b[2 * axis], b[2 * axis + 1]
-        checks.append(not period and np.isfinite(lo) and np.isfinite(hi) and hi > lo)
-    if not any(checks):
-        return sdef
-    u0, u1, v0, v1 = b
-    s = np.linspace(0.0, 1.0, 9)
-    closed = [False, False]
-    pts_all = []
-    for axis in (0, 1):
-        if not checks[axis]:
+        if period or not (np.isfinite(lo) and np.isfinite(hi) and hi > lo):
             continue
-        other_lo, other_hi = (v0, v1) if axis == 0 else (u0, u1)
+        other_lo, other_hi = b[2 * (1 - axis)], b[2 * (1 - axis) + 1]
         if not (np.isfinite(other_lo) and np.isfinite(other_hi)):
             continue
         o = other_lo + s * (other_hi - other_lo)
-        first = np.stack([np.full(9, b[2 * axis]), o], 1)
-        last = np.stack([np.full(9, b[2 * axis + 1]), o], 1)
+        first = np.stack([np.full(9, lo), o], 1)
+        last = np.stack([np.full(9, hi), o], 1)
         if axis == 1:
             first, last = first[:, ::-1], last[:, ::-1]
-        pts_all.append((axis, first, last))
-    if not pts_all:
+        samples.append((axis, first, last))
+    return samples
+
+
+def _closed_periods(sdef, mapped: np.ndarray | None = None) -> object:
+    """Wrap a surface definition whose opposite edges coincide in a direction that is
+    not an analytic angle (a closed B-spline, a surface of revolution of a closed
+    curve): loops are then unwrapped across that seam too (:class:`_ClosedNurbs`).
+
+    ``mapped`` are the model-space points of :func:`_edge_samples` stacked in order
+    (each direction's first edge then its last) where the caller evaluated them.
+    """
+    samples = _edge_samples(sdef)
+    if not samples:
         return sdef
-    # all edges' samples in one evaluation (the surface maps every point on its own)
-    mapped = sdef.points(np.vstack([np.vstack([a, c]) for _, a, c in pts_all])).reshape(len(pts_all), 2, 9, 3)
-    pts_all = [(axis, pair[0], pair[1]) for (axis, _, _), pair in zip(pts_all, mapped)]
-    scale = _scale(np.vstack([np.vstack([a, c]) for _, a, c in pts_all]))
-    for axis, pf, pl in pts_all:
+    if mapped is None:  # all edges' samples in one evaluation (the surface maps every point on its own)
+        mapped = sdef.points(np.vstack([np.vstack([a, c]) for _, a, c in samples]))
+    mapped = mapped.reshape(len(samples), 2, 9, 3)
+    scale = _scale(mapped.reshape(-1, 3))
+    closed = [False, False]
+    for (axis, _, _), (pf, pl) in zip(samples, mapped):
         closed[axis] = bool(np.linalg.norm(pf - pl, axis=1).max() <= 1e-7 * scale)
     if not any(closed):
         return sdef
+    b = sdef.bounds
     return _ClosedNurbs(
         sdef,
-        (u1 - u0) if closed[0] else sdef.period_u,
-        (v1 - v0) if closed[1] else sdef.period_v,
+        (b[1] - b[0]) if closed[0] else sdef.period_u,
+        (b[3] - b[2]) if closed[1] else sdef.period_v,
         closed_axes=tuple(i for i in (0, 1) if closed[i]),
     )
+
+
+def _closed_periods_many(sdefs: list) -> list:
+    """:func:`_closed_periods` of several surface definitions, the edges of the B-spline
+    ones (:class:`~scanplan.cad.surface_defs.BSplineSurfaceDef`, whose points are their
+    B-spline's) evaluated in one call (:class:`~scanplan.geometry.surface_sets.SurfaceSet`)."""
+    from scanplan.cad.surface_defs import BSplineSurfaceDef
+    from scanplan.geometry.surface_sets import SurfaceSet
+
+    batch = []  # (index, stacked edge parameters) of the B-spline definitions with edges to compare
+    for i, sdef in enumerate(sdefs):
+        samples = _edge_samples(sdef) if type(sdef) is BSplineSurfaceDef else []
+        if samples:
+            batch.append((i, np.vstack([np.vstack([a, c]) for _, a, c in samples])))
+    mapped: dict[int, np.ndarray] = {}
+    if batch:
+        uv = np.vstack([pairs for _, pairs in batch])
+        owner = np.repeat(np.arange(len(batch)), [pairs.shape[0] for _, pairs in batch])
+        points = SurfaceSet(tuple(sdefs[i].surface for i, _ in batch)).derivatives(owner, uv[:, 0], uv[:, 1], 0)[:, 0, 0]
+        cuts = np.cumsum([pairs.shape[0] for _, pairs in batch])[:-1]
+        mapped = {i: pts for (i, _), pts in zip(batch, np.split(points, cuts))}
+    return [_closed_periods(sdef, mapped.get(i)) for i, sdef in enumerate(sdefs)]
