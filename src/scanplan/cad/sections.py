@@ -30,8 +30,11 @@ from collections import Counter
 from dataclasses import dataclass, fields
 from functools import cached_property
 
+import numpy as np
+
 from scanplan.cad.records import (
-    _HOLLERITH_RE, _INT_RE, _NON_ASCII_RE, _decode_text, _fast_record, _Locator, _read_record, _Unterminated,
+    _COLUMNS, _HOLLERITH_RE, _NON_ASCII_RE, _decode_text, _directory_columns, _directory_rows, _fast_record,
+    _Locator, _read_record, _Unterminated,
 )
 from scanplan.cad.units import model_to_mm_factor, resolve_unit
 from scanplan.errors import IgesError
@@ -57,7 +60,6 @@ _SECTION_NAMES = {
     "S": "start", "G": "global", "D": "directory entry",
     "P": "parameter data", "T": "terminate",
 }
-_COLUMNS = 80
 _G_WIDTH = 72          # global records: data in columns 1-72
 _P_WIDTH = 64          # parameter records: data in columns 1-64, DE pointer in 66-72
 _DATA_WIDTH = {"S": _G_WIDTH, "G": _G_WIDTH, "P": _P_WIDTH}   # columns checked for bytes > 127: from here
@@ -339,25 +341,24 @@ def _split_sections(data: bytes, path: str, notes: _Notes
         data = data.rstrip(b"\r\n")[:-1]
     if not data.strip():
         raise IgesError("empty file", path=path)
-    text = data.decode("latin-1")
-    lines = text.split("\n") if "\n" in text else text.split("\r")
-    while lines and not lines[-1].strip(" \r"):
-        lines.pop()
-    _reject_other_forms(data, lines[0], path)
-    # without control characters besides the line ends, a record of exactly 80 columns
-    # needs no _fixed_width; without any non-ASCII byte none needs the column search
-    plain = _CONTROL_RE.search(text.replace("\r\n", "").replace("\n", "")) is None
-    ascii_text = text.isascii()
-    quick = _well_formed_sections(lines) if plain and ascii_text else None
+    quick = _well_formed_sections(data)
     if quick is None:
-        records, first = _sections_line_by_line(lines, path, notes, plain, ascii_text)
+        text = data.decode("latin-1")
+        lines = text.split("\n") if "\n" in text else text.split("\r")
+        while lines and not lines[-1].strip(" \r"):
+            lines.pop()
+        _reject_other_forms(data, lines[0], path)
+        # without control characters besides the line ends, a record of exactly 80 columns
+        # needs no _fixed_width; without any non-ASCII byte none needs the column search
+        plain = _CONTROL_RE.search(text.replace("\r\n", "").replace("\n", "")) is None
+        records, first = _sections_line_by_line(lines, path, notes, plain, text.isascii())
+        if "T" not in first:
+            last = _SECTIONS[max(_RANKS[letter] for letter in first)]
+            raise IgesError(f"truncated file: it ends in the {_SECTION_NAMES[last]} "
+                            f"section without a terminate record", path=path, section=last,
+                            line=len(lines))
     else:
         records, first = quick
-    if "T" not in first:
-        last = _SECTIONS[max(_RANKS[letter] for letter in first)]
-        raise IgesError(f"truncated file: it ends in the {_SECTION_NAMES[last]} "
-                        f"section without a terminate record", path=path, section=last,
-                        line=len(lines))
     if "S" not in first:
         notes.add("no-start", "no start section")
     if len(records["D"]) % 2:
@@ -368,36 +369,53 @@ def _split_sections(data: bytes, path: str, notes: _Notes
 
 
 _SECTION_ORDER_RE = re.compile("(S*)(G+)(D*)(P*)(T)")
+_CONTROL_BYTES = bytes(range(32)) + b"\x7f"
+_SEQUENCE_POWERS = 10 ** np.arange(6, -1, -1)   # columns 74-80 as decimal digits
 
 
-def _well_formed_sections(lines: list[str]) -> tuple[dict[str, list[str]], dict[str, int]] | None:
+def _well_formed_sections(data: bytes) -> tuple[dict[str, list[str]], dict[str, int]] | None:
     """The records of a file whose every line is well formed, or None for the line-by-line path.
 
-    Well formed: 80 columns (a CR before the line feed allowed), the section letters
-    in the order S, G, D, P and one T at the end, and each section's sequence
-    numbers 1, 2, ... all right-aligned or all zero-filled.  The caller has checked
-    that the text is ASCII without control characters.  Anything else goes line by
-    line (:func:`_sections_line_by_line`), which reports the first fault.
+    Well formed: ASCII without control characters, every record of 80 columns ended by
+    the same line end (LF or CR LF; the last record may lack it, empty lines may follow
+    it), the section letters
+    in the order S, G, D, P and one T at the end, and each section's sequence numbers
+    1, 2, ... right-aligned (blank or zero padded).  With records at a fixed stride the
+    checks run on whole columns at once.  Anything else goes line by line
+    (:func:`_sections_line_by_line`), which accepts all of these files as well and
+    reports the first fault of the others (the compressed and binary forms among them:
+    neither has a section letter in column 73 of its first line, or a NUL there).
     """
-    recs = [raw if len(raw) == _COLUMNS else raw[:_COLUMNS] if len(raw) == _COLUMNS + 1 and raw[-1] == "\r"
-            else None for raw in lines]
-    if None in recs:
+    eol = b"\r\n" if data[_COLUMNS:_COLUMNS + 2] == b"\r\n" else b"\n"
+    data = data.rstrip(b"\r\n") + eol   # empty lines after the last record are ignored
+    stride = _COLUMNS + len(eol)
+    count = len(data) // stride
+    if len(data) != count * stride or not data.isascii() \
+            or data[_COLUMNS::stride] != eol[:1] * count \
+            or data[stride - 1::stride] != b"\n" * count \
+            or len(data) - len(data.translate(None, _CONTROL_BYTES)) != count * len(eol):
         return None
-    order = _SECTION_ORDER_RE.fullmatch("".join([r[72] for r in recs]))
+    text = data.decode("ascii")
+    order = _SECTION_ORDER_RE.fullmatch(text[72::stride])
     if order is None:
         return None
+    columns = np.frombuffer(data, dtype=np.uint8).reshape(count, stride)[:, 73:80]
+    digits = columns - np.uint8(48)         # blanks wrap round to 240
+    is_digit = digits <= 9
+    if not (is_digit | (columns == 32)).all() or not is_digit[:, -1].all() \
+            or (is_digit[:, :-1] & ~is_digit[:, 1:]).any():   # a blank after a digit
+        return None
+    sequence = np.where(is_digit, digits, 0) @ _SEQUENCE_POWERS
+    lines = text.split(eol.decode("ascii"))
     records: dict[str, list[str]] = {letter: [] for letter in _SECTIONS}
     first: dict[str, int] = {}
     for group, letter in enumerate(_SECTIONS, start=1):
         start, stop = order.span(group)
         if start == stop:
             continue
-        block = recs[start:stop]
-        numbers = [r[73:80] for r in block]
-        if numbers != [_SEQUENCE_FORMS[0] % k for k in range(1, len(block) + 1)] and \
-                numbers != [_SEQUENCE_FORMS[1] % k for k in range(1, len(block) + 1)]:
+        if not np.array_equal(sequence[start:stop], np.arange(1, stop - start + 1)):
             return None
-        records[letter] = block
+        records[letter] = lines[start:stop]
         first[letter] = start + 1
     return records, first
 
@@ -592,59 +610,30 @@ def _global_value(name: str, kind: str, value: object, locator: _Locator, offset
     return float(value)
 
 
-def _field_int(field: str, name: str, path: str, line: int, entity: int) -> int:
-    text = field.strip(" ")
-    if not text:
-        return 0
-    if text.isdigit() and text.isascii():  # the common case, without the pattern
-        return int(text)
-    if not _INT_RE.fullmatch(text):
-        raise IgesError(f"directory field {name} should be an integer, got {field!r}",
-                        path=path, section="D", line=line, entity=entity)
-    return int(text)
-
-
-_DE_NAMES = (
-    "entity type", "parameter data", "structure", "line font pattern", "level",
-    "view", "transformation matrix", "label display", "status number",
-    "entity type (second record)", "line weight", "color", "parameter line count",
-    "form", "reserved", "reserved", "entity label", "entity subscript",
-)
-
-
 def _parse_directory(lines: list[str], first_line: int, p_count: int,
                      path: str) -> dict[int, DirectoryEntry]:
-    """Directory entries (IGES 5.3 section 2.2.4.4), two records each."""
+    """Directory entries (IGES 5.3 section 2.2.4.4), two records each.
+
+    The fields of all entries are read at once (:func:`_directory_columns`); where
+    any entry has a fault, :func:`_directory_rows` reads them one by one and names
+    the first faulty one.
+    """
+    columns = _directory_columns(lines, p_count)
+    rows = _directory_rows(lines, first_line, p_count, path) if columns is None else columns.tolist()
     entries: dict[int, DirectoryEntry] = {}
-    for index in range(0, len(lines), 2):
-        number = index + 1
-        line = first_line + index
-        one, two = lines[index], lines[index + 1]
-        cells = [one[c:c + 8] for c in range(0, 72, 8)] + [two[c:c + 8] for c in range(0, 72, 8)]
-        ints = {k: _field_int(cells[k], _DE_NAMES[k], path, line + k // 9, number)
-                for k in (0, 1, 2, 3, 4, 5, 6, 7, 9, 10, 11, 12, 13, 17)}
-        status = cells[8].replace(" ", "0")
-        if not (status.isdigit() and status.isascii()):
-            raise IgesError(f"directory field status number should be 8 digits, got "
-                            f"{cells[8]!r}", path=path, section="D", line=line,
-                            entity=number)
-        if ints[9] != ints[0]:
-            raise IgesError(f"entity type {ints[9]} on the second record disagrees with "
-                            f"{ints[0]} on the first", path=path, section="D",
-                            line=line + 1, entity=number)
-        pointer, count = ints[1], ints[12]
-        if not 1 <= pointer <= p_count or pointer + max(count, 1) - 1 > p_count:
-            raise IgesError(f"parameter data lines {pointer} to {pointer + max(count, 1) - 1}"
-                            f" lie outside the P section (lines 1 to {p_count})",
-                            path=path, section="D", line=line, entity=number)
+    labels = [two[56:64].strip(" ") for two in lines[1::2]]
+    for index, (values, label) in enumerate(zip(rows, labels)):
+        (entity_type, pointer, structure, line_font, level, view, transform, label_display,
+         _, line_weight, color, count, form, subscript,
+         blank_status, subordinate, entity_use, hierarchy) = values
+        number = 2 * index + 1
         entries[number] = DirectoryEntry(
-            number=number, entity_type=ints[0], parameter_pointer=pointer,
-            structure=ints[2], line_font=ints[3], level=ints[4], view=ints[5],
-            transform=ints[6], label_display=ints[7], blank_status=int(status[0:2]),
-            subordinate=int(status[2:4]), entity_use=int(status[4:6]),
-            hierarchy=int(status[6:8]), line_weight=ints[10], color=ints[11],
-            parameter_line_count=count, form=ints[13], label=cells[16].strip(" "),
-            subscript=ints[17], line=line,
+            number=number, entity_type=entity_type, parameter_pointer=pointer,
+            structure=structure, line_font=line_font, level=level, view=view,
+            transform=transform, label_display=label_display, blank_status=blank_status,
+            subordinate=subordinate, entity_use=entity_use, hierarchy=hierarchy,
+            line_weight=line_weight, color=color, parameter_line_count=count, form=form,
+            label=label, subscript=subscript, line=first_line + 2 * index,
         )
     return entries
 
@@ -652,9 +641,17 @@ def _parse_directory(lines: list[str], first_line: int, p_count: int,
 def _parse_parameters(entries: dict[int, DirectoryEntry], lines: list[str],
                       first_line: int, global_section: GlobalSection, path: str,
                       notes: _Notes) -> tuple[dict[int, tuple], dict[int, int]]:
-    """The parameter record of every entry (IGES 5.3 section 2.2.4.5)."""
+    """The parameter record of every entry (IGES 5.3 section 2.2.4.5).
+
+    Each record is read from its lines' data columns (1-64) with :func:`_fast_record`,
+    or :func:`_record_values` where that declines; the back pointers in columns
+    65-72 are compared for all its lines at once, and line by line only where they
+    differ from what writers put there.
+    """
     pdelim = global_section.parameter_delimiter
     rdelim = global_section.record_delimiter
+    data = "".join([line[:_P_WIDTH] for line in lines])
+    pointers = "".join([line[_P_WIDTH:72] for line in lines])
     parameters: dict[int, tuple] = {}
     parameter_lines: dict[int, int] = {}
     for number, entry in entries.items():
@@ -663,39 +660,60 @@ def _parse_parameters(entries: dict[int, DirectoryEntry], lines: list[str],
         if entry.parameter_line_count < 1:
             notes.add("line-count", f"DE {number} gives parameter line count "
                                     f"{entry.parameter_line_count}")
-        locator = _Locator(path, "P", first_line + begin, _P_WIDTH, number)
-        while True:
-            text = "".join(line[:_P_WIDTH] for line in lines[begin:stop])
-            values = _fast_record(text, pdelim, rdelim)
-            if values is not None:
-                break
-            try:
-                values = _read_record(text, 0, pdelim, rdelim, locator, notes)[0]
-                break
-            except _Unterminated as exc:
-                more = stop
-                while more < len(lines) and _back_pointer(lines[more]) == number:
-                    more += 1
-                if more == stop:
-                    raise exc.plain() from None
-                notes.add("line-count", f"DE {number}'s parameter record runs past its "
-                                        f"{entry.parameter_line_count} lines")
-                stop = more
-        pointer = "%8d" % number  # columns 65-72 as writers fill them: blank or zero padded
-        padded = " %07d" % number
-        for offset, line in enumerate(lines[begin:stop]):
-            field = line[_P_WIDTH:72]
-            if field != pointer and field != padded and _back_pointer(line) != number:
-                notes.add("back-pointer", f"line {first_line + begin + offset}: columns "
-                                          f"66-72 {line[65:72]!r} do not point back to "
-                                          f"DE {number}")
+        values = _fast_record(data[begin * _P_WIDTH:stop * _P_WIDTH], pdelim, rdelim)
+        if values is None:
+            values, stop = _record_values(data, lines, begin, stop, entry, first_line,
+                                          global_section, path, notes)
+        field = pointers[8 * begin:8 * stop]
+        # columns 65-72 as writers fill them: blank or zero padded
+        if field != ("%8d" % number) * (stop - begin) and field != (" %07d" % number) * (stop - begin):
+            _check_back_pointers(lines, begin, stop, number, first_line, notes)
         kind = values[0]
         if kind != entry.entity_type or not isinstance(kind, int):
-            raise locator.error(f"parameter record starts with entity type {kind!r}, its "
-                                f"directory entry says {entry.entity_type}", 0)
+            raise IgesError(f"parameter record starts with entity type {kind!r}, its "
+                            f"directory entry says {entry.entity_type}", path=path,
+                            section="P", line=first_line + begin, entity=number)
         parameters[number] = tuple(values[1:])
         parameter_lines[number] = first_line + begin
     return parameters, parameter_lines
+
+
+def _record_values(data: str, lines: list[str], begin: int, stop: int, entry: DirectoryEntry,
+                   first_line: int, global_section: GlobalSection, path: str,
+                   notes: _Notes) -> tuple[list, int]:
+    """One parameter record read by :func:`_read_record`, and the line after its last.
+
+    ``data`` holds the data columns of all P records; the record is expected on
+    lines ``begin`` to ``stop - 1`` (0-based in the P section).  One that runs past
+    them goes on over the lines that still point back to its entry (with a note).
+    """
+    number = entry.number
+    locator = _Locator(path, "P", first_line + begin, _P_WIDTH, number)
+    while True:
+        text = data[begin * _P_WIDTH:stop * _P_WIDTH]
+        try:
+            values = _read_record(text, 0, global_section.parameter_delimiter,
+                                  global_section.record_delimiter, locator, notes)[0]
+            return values, stop
+        except _Unterminated as exc:
+            more = stop
+            while more < len(lines) and _back_pointer(lines[more]) == number:
+                more += 1
+            if more == stop:
+                raise exc.plain() from None
+            notes.add("line-count", f"DE {number}'s parameter record runs past its "
+                                    f"{entry.parameter_line_count} lines")
+            stop = more
+
+
+def _check_back_pointers(lines: list[str], begin: int, stop: int, number: int,
+                         first_line: int, notes: _Notes) -> None:
+    """Note the lines ``begin`` to ``stop - 1`` whose columns 65-72 do not point back to DE ``number``."""
+    for offset, line in enumerate(lines[begin:stop]):
+        if _back_pointer(line) != number:
+            notes.add("back-pointer", f"line {first_line + begin + offset}: columns "
+                                      f"66-72 {line[65:72]!r} do not point back to "
+                                      f"DE {number}")
 
 
 def _back_pointer(line: str) -> int | None:
