@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import os
 import warnings as _warnings
 from collections import Counter
@@ -243,8 +242,6 @@ def load_part(path: str | os.PathLike, *, tolerance_mm: float | None = None) -> 
 
     path = os.fspath(path)
     iges = read_iges(path)
-    with open(path, "rb") as fh:
-        sha = hashlib.sha256(fh.read()).hexdigest()
     unit_name, factor = iges.units
     refs, warns = find_faces(iges)
     extent = _model_extent(iges)
@@ -294,7 +291,7 @@ def load_part(path: str | os.PathLike, *, tolerance_mm: float | None = None) -> 
         unit_name=unit_name,
         unit_factor_mm=float(factor),
         warnings=tuple(warns),
-        sha256=sha,
+        sha256=iges.sha256,
         source_counts=dict(Counter(e.entity_type for e in iges.entries.values())),
     )
 

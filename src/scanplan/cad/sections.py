@@ -23,6 +23,7 @@ warning) and rejected everywhere else.
 
 from __future__ import annotations
 
+import hashlib
 import os
 import re
 import warnings
@@ -180,6 +181,9 @@ class IgesFile:
         for Hollerith strings, None for defaulted fields.
     parameter_lines : dict of int to int
         DE number -> 1-based file line of its first parameter record.
+    sha256 : str
+        Hex SHA-256 of the bytes read (of the UTF-8 encoding for text); empty for
+        an IgesFile built otherwise.
     """
 
     path: str
@@ -188,6 +192,7 @@ class IgesFile:
     entries: dict[int, DirectoryEntry]
     parameters: dict[int, tuple]
     parameter_lines: dict[int, int]
+    sha256: str = ""
 
     @cached_property
     def decoded(self) -> dict:
@@ -320,7 +325,7 @@ def _parse_bytes(data: bytes, path: str) -> IgesFile:
                       for line in records["S"])
     iges = IgesFile(path=path, start=start, global_section=global_section,
                     entries=entries, parameters=parameters,
-                    parameter_lines=parameter_lines)
+                    parameter_lines=parameter_lines, sha256=hashlib.sha256(data).hexdigest())
     _check_units(iges, global_lines, first["G"], notes)
     notes.emit()
     return iges
