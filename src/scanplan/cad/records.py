@@ -239,16 +239,17 @@ _DE_STATUS_COLUMNS = np.arange(64, 72)
 
 
 def _directory_columns(lines: list[str], p_count: int) -> np.ndarray | None:
-    """The numbers of every entry, (n, 18) int, or None where any entry has a fault.
+    """The numbers of every entry, (n, 17) int, or None where any entry has a fault.
 
-    Per entry: the 14 integer fields of ``_DE_INTEGERS`` in order, then the four
-    two-digit parts of the status number.  A fault is what :func:`_directory_rows`
+    Per entry: the integer fields of ``_DE_INTEGERS`` in order but the second
+    record's entity type (13 numbers), then the four two-digit parts of the status
+    number.  A fault is what :func:`_directory_rows`
     raises for: a field that is not blank or an optionally signed integer, a status
     that is not digits and blanks, entity types that differ between the two records,
     parameter lines outside the P section.
     """
     if not lines:
-        return np.zeros((0, 18), dtype=np.int64)
+        return np.zeros((0, 17), dtype=np.int64)
     raw = np.frombuffer("".join(lines).encode("latin-1"), dtype=np.uint8)
     raw = raw.reshape(len(lines) // 2, 2 * _COLUMNS)
     values, readable = _integer_fields(raw[:, _DE_FIELD_COLUMNS])
@@ -262,7 +263,7 @@ def _directory_columns(lines: list[str], p_count: int) -> np.ndarray | None:
     if (values[:, 8] != entity_type).any() or (pointer < 1).any() or (last > p_count).any():
         return None
     pairs = np.where(is_digit, digits, 0).astype(np.int64)
-    return np.column_stack([values, 10 * pairs[:, 0::2] + pairs[:, 1::2]])
+    return np.column_stack([values[:, :8], values[:, 9:], 10 * pairs[:, 0::2] + pairs[:, 1::2]])
 
 
 def _integer_fields(cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -324,5 +325,5 @@ def _directory_rows(lines: list[str], first_line: int, p_count: int,
             raise IgesError(f"parameter data lines {pointer} to {pointer + max(count, 1) - 1}"
                             f" lie outside the P section (lines 1 to {p_count})",
                             path=path, section="D", line=line, entity=number)
-        rows.append(ints + [int(status[k:k + 2]) for k in range(0, 8, 2)])
+        rows.append(ints[:8] + ints[9:] + [int(status[k:k + 2]) for k in range(0, 8, 2)])
     return rows

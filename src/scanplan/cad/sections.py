@@ -123,6 +123,18 @@ class DirectoryEntry:
     subscript: int
     line: int
 
+    @classmethod
+    def _of_checked_fields(cls, values: dict) -> DirectoryEntry:
+        """An entry from all its fields, read and checked by the reader.
+
+        The generated ``__init__`` of a frozen dataclass sets each of the 20 fields
+        through ``object.__setattr__`` (about 5 us an entry, as long as the rest of
+        reading the directory); these fields go into the instance at once.
+        """
+        entry = object.__new__(cls)
+        entry.__dict__.update(values)
+        return entry
+
 
 @dataclass(frozen=True)
 class GlobalSection:
@@ -625,22 +637,21 @@ def _parse_directory(lines: list[str], first_line: int, p_count: int,
     """
     columns = _directory_columns(lines, p_count)
     rows = _directory_rows(lines, first_line, p_count, path) if columns is None else columns.tolist()
-    entries: dict[int, DirectoryEntry] = {}
     labels = [two[56:64].strip(" ") for two in lines[1::2]]
-    for index, (values, label) in enumerate(zip(rows, labels)):
-        (entity_type, pointer, structure, line_font, level, view, transform, label_display,
-         _, line_weight, color, count, form, subscript,
-         blank_status, subordinate, entity_use, hierarchy) = values
+    entries: dict[int, DirectoryEntry] = {}
+    for index, (row, label) in enumerate(zip(rows, labels)):
         number = 2 * index + 1
-        entries[number] = DirectoryEntry(
-            number=number, entity_type=entity_type, parameter_pointer=pointer,
-            structure=structure, line_font=line_font, level=level, view=view,
-            transform=transform, label_display=label_display, blank_status=blank_status,
-            subordinate=subordinate, entity_use=entity_use, hierarchy=hierarchy,
-            line_weight=line_weight, color=color, parameter_line_count=count, form=form,
-            label=label, subscript=subscript, line=first_line + 2 * index,
-        )
+        entries[number] = DirectoryEntry._of_checked_fields(
+            dict(zip(_ROW_FIELDS, row), number=number, label=label, line=first_line + 2 * index))
     return entries
+
+
+# the DirectoryEntry fields of a row of _directory_columns, in its order
+_ROW_FIELDS = (
+    "entity_type", "parameter_pointer", "structure", "line_font", "level", "view",
+    "transform", "label_display", "line_weight", "color", "parameter_line_count", "form",
+    "subscript", "blank_status", "subordinate", "entity_use", "hierarchy",
+)
 
 
 def _parse_parameters(entries: dict[int, DirectoryEntry], lines: list[str],
