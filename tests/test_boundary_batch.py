@@ -72,3 +72,24 @@ def test_projections_ahead_are_those_of_each_face_alone(name):
         exact = sdef.analytic_parameters(pts)
         assert uv.shape == exact.shape
         assert np.linalg.norm(sdef.points(uv) - sdef.points(exact), axis=1).max() <= reach
+
+
+@pytest.mark.parametrize("name", ["example_45_faces.iges", "hammer.iges"])
+def test_dense_samples_ahead_are_those_of_each_curve_alone(name):
+    from scanplan.cad.curve_agreement import _dense_parameters, _dense_samples
+    from scanplan.cad.curves import decode_curve
+
+    iges = read_iges(PARTS / name)
+    refs, _ = find_faces(iges)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        faces_module.prepare_boundaries(iges, refs, 5e-5 * _model_extent(iges))
+    ahead = [(k[1], v) for k, v in iges.decoded.items() if k[0] == "dense samples"]
+    assert len(ahead) >= 3
+    for de, model in ahead:
+        curves = decode_curve(iges, de)
+        np.testing.assert_array_equal(model, _dense_samples(curves))
+        t, counts = _dense_parameters(curves)
+        for c, own in zip(curves, np.split(t, np.cumsum(counts)[:-1])):
+            np.testing.assert_array_equal(own, _dense_parameters([c])[0])
+            assert own[0] == c.domain[0] and own[-1] == c.domain[1] and np.all(np.diff(own) > 0)

@@ -5,10 +5,11 @@ The boundary of a face comes as IGES curves: parameter-space curves (142 BPTR,
 Each boundary curve is discretized within the chordal tolerance and mapped to the
 surface's analytic parameters: parameter-space curves through the entity's own
 parametrization, model-space curves through the surface's exact inverse (Newton
-projection for freeform surfaces). The pieces of a loop are chained end to end in
-model space, unwrapped across periodic seams, pole points are spread along the pole
-line, and loops that wind once around a periodic direction are closed along the
-seam (:mod:`scanplan.cad.trim_domains`). The analytic surface is then converted
+projection for freeform surfaces); a 142's parameter-space curve is taken only
+where it follows its model-space curve (:mod:`scanplan.cad.curve_agreement`). The
+pieces of a loop are chained end to end in model space, unwrapped across periodic
+seams, pole points are spread along the pole line, and loops that wind once around
+a periodic direction are closed along the seam (:mod:`scanplan.cad.trim_domains`). The analytic surface is then converted
 to a NURBS over the parameter range the loops cover, and the loops are mapped to
 the NURBS parameters.
 """
@@ -20,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from scanplan.cad.curve_agreement import _agrees, _dense_samples_ahead
 from scanplan.cad.curves import decode_curve
 from scanplan.cad.sections import IgesFile
 from scanplan.cad.surfaces import decode_surface
@@ -35,9 +37,9 @@ from scanplan.cad.trim_domains import (
     _unwrap,
 )
 from scanplan.errors import GeometryError, IgesError, ScanplanError
-from scanplan.geometry.curve_sets import CurveSet, curve_points_many
+from scanplan.geometry.curve_sets import CurveSet
 from scanplan.geometry.discretize import adaptive_samples_many
-from scanplan.geometry.nurbs import NurbsCurve, NurbsSurface, curve_points
+from scanplan.geometry.nurbs import NurbsCurve, NurbsSurface
 from scanplan.geometry.trim import TrimmedDomain
 
 __all__ = ["FaceGeometry", "build_face", "prepare_boundaries"]
@@ -489,7 +491,8 @@ def _param_pieces_ahead(iges: IgesFile, requests: list[tuple[int, object]], tole
 
 
 def _disagrees(iges: IgesFile, pieces: list[_Piece], bptr: int, cptr: int, sdef, tolerance: float) -> bool:
-    """Whether a 142's parameter-space pieces stray from its model-space curve (:func:`_agrees`), once per file."""
+    """Whether a 142's parameter-space pieces stray from its model-space curve
+    (:func:`scanplan.cad.curve_agreement._agrees`), once per file."""
     key = ("disagrees", bptr, cptr, sdef.de, tolerance)
     verdict = iges.decoded.get(key)
     if verdict is None:
@@ -521,93 +524,6 @@ def _curve_on_surface_pieces(iges: IgesFile, de: int, sdef, tolerance: float, pr
             raise iges.error("curve on surface without a usable model-space or parameter-space curve", entity=de)
         pieces = _model_pieces(iges, cptr, sdef, tolerance)
     return pieces
-
-
-_SPAN_FRACTIONS = np.linspace(0, 1, 32, endpoint=False)  # 32 samples a knot span in _agrees
-_BRUTE_NEAREST = 20_000  # dense samples up to which nearest ones are found by comparing all distances
-
-
-def _dense_parameters(c: NurbsCurve) -> np.ndarray:
-    """32 even parameters a knot span over a curve's domain, and its end."""
-    t0, t1 = c.domain
-    knots = np.unique(np.concatenate([[t0], c.knots[(c.knots > t0) & (c.knots < t1)], [t1]]))
-    t = (knots[:-1, None] + np.diff(knots)[:, None] * _SPAN_FRACTIONS[None]).ravel()
-    return np.append(t, t1)
-
-
-def _dense_samples(curves: list[NurbsCurve]) -> np.ndarray:
-    """The dense samples of model-space curves that :func:`_agrees` compares against, in order."""
-    params = [_dense_parameters(c) for c in curves]
-    if len({c.dim for c in curves}) == 1:  # all curves' samples in one evaluation
-        owner = np.repeat(np.arange(len(curves)), [t.size for t in params])
-        return curve_points_many(curves, owner, np.concatenate(params))
-    return np.vstack([curve_points(c, t) for c, t in zip(curves, params)])
-
-
-def _dense_samples_ahead(iges: IgesFile, entities: list[int]) -> None:
-    """:func:`_dense_samples` of several model-space curve entities in one evaluation, kept in the memo."""
-    memo = iges.decoded
-    todo = []
-    for de in dict.fromkeys(entities):
-        if ("dense samples", de) in memo:
-            continue
-        try:
-            curves = decode_curve(iges, de)
-        except ScanplanError:
-            continue
-        if curves and all(c.dim == 3 for c in curves):
-            todo.append((de, curves, [_dense_parameters(c) for c in curves]))
-    if not todo:
-        return
-    flat = [c for _, curves, _ in todo for c in curves]
-    params = [t for _, _, ts in todo for t in ts]
-    owner = np.repeat(np.arange(len(flat)), [t.size for t in params])
-    samples = CurveSet(tuple(flat)).points(owner, np.concatenate(params))
-    cuts = np.cumsum([sum(t.size for t in ts) for _, _, ts in todo])[:-1]
-    for (de, _, _), model in zip(todo, np.split(samples, cuts)):
-        memo[("dense samples", de)] = model
-
-
-def _agrees(
-    polyline: np.ndarray, curves: list[NurbsCurve], tol: float, probes: int = 9, model: np.ndarray | None = None
-) -> bool:
-    """Whether a polyline (from a parameter-space curve) follows model-space curves.
-
-    The curves are sampled densely per knot span (32 points a span, ``model`` when
-    given: :func:`_dense_samples`); probe vertices of the polyline must lie within
-    ``tol`` of that sampled polyline (exact point-segment distances), and its end
-    points within ``tol`` of the polyline's ends, either way round.
-    """
-    if model is None:
-        model = _dense_samples(curves)
-    if not np.all(np.isfinite(model)):
-        return False
-    idx = np.unique(np.linspace(0, polyline.shape[0] - 1, probes).round().astype(int))
-    q = polyline[idx]
-    if model.shape[0] <= _BRUTE_NEAREST:
-        # squared distances summed coordinate by coordinate, as np.sum adds the three
-        columns = np.ascontiguousarray(model.T)
-        d2 = np.square(q[:, :1] - columns[0])
-        for k in range(1, model.shape[1]):
-            d2 += np.square(q[:, k : k + 1] - columns[k])
-        near = np.argmin(d2, axis=1)
-    else:
-        from scipy.spatial import cKDTree
-
-        _, near = cKDTree(model).query(q)
-    best = np.full(q.shape[0], np.inf)
-    for k in (-1, 0):
-        a = np.clip(near + k, 0, model.shape[0] - 2)
-        p0, p1 = model[a], model[a + 1]
-        seg = p1 - p0
-        s = np.clip(np.einsum("ij,ij->i", q - p0, seg) / np.maximum(np.einsum("ij,ij->i", seg, seg), 1e-300), 0, 1)
-        best = np.minimum(best, np.linalg.norm(q - (p0 + s[:, None] * seg), axis=1))
-    if best.max() > tol:
-        return False
-    ends = np.array([polyline[0], polyline[-1]])
-    forward = np.linalg.norm(ends - model[[0, -1]], axis=1).max()
-    backward = np.linalg.norm(ends - model[[-1, 0]], axis=1).max()
-    return bool(min(forward, backward) <= tol)
 
 
 def _boundary_141(iges: IgesFile, de: int, sdef, tolerance: float, prefer_parametric: bool) -> list[_Piece]:
