@@ -40,6 +40,26 @@ def curve_points_many(curves: list[NurbsCurve], index: np.ndarray, t: np.ndarray
     return CurveSet(tuple(curves)).points(index, t)
 
 
+def _span_limits_many(knots: np.ndarray, start: np.ndarray, degree: int) -> np.ndarray:
+    """:func:`scanplan.geometry.nurbs._span_limits` of knot vectors of one degree laid end to end.
+
+    ``start`` (k,) int are the vectors' offsets in ``knots``; returns (k, 4) float:
+    per vector its first and last non-empty span ``p <= i < n`` with ``U[i] < U[i + 1]``
+    and its domain ``[U[p], U[n]]``.
+    """
+    sizes = np.diff(np.append(start, knots.size))
+    owner = np.repeat(np.arange(start.size), sizes)
+    local = np.arange(knots.size) - start[owner]
+    n = sizes - degree - 1
+    nonempty = np.zeros(knots.size, dtype=bool)
+    nonempty[:-1] = (local[:-1] >= degree) & (local[:-1] < n[owner[:-1]]) & (knots[:-1] < knots[1:])
+    spans = np.flatnonzero(nonempty)
+    of = owner[spans]
+    first = spans[np.searchsorted(of, np.arange(start.size), side="left")] - start
+    last = spans[np.searchsorted(of, np.arange(start.size), side="right") - 1] - start
+    return np.column_stack([first, last, knots[start + degree], knots[start + n]]).astype(float)
+
+
 @dataclass(frozen=True, eq=False)
 class CurveSet:
     """Several curves of one dimension, evaluated together (The NURBS Book, A2.1, A2.2, A4.1).
@@ -76,9 +96,11 @@ class CurveSet:
             # in one search
             keys = np.repeat(np.arange(len(curves), dtype=float), [c.knots.size for c in curves]) + 1j * knots
             knot_start = np.cumsum([0] + [c.knots.size for c in curves])[:-1]
-            columns = np.concatenate([c._pw_columns for c in curves], axis=1)  # (dim + 1, total n)
-            ctrl_start = np.cumsum([0] + [c._pw_columns.shape[1] for c in curves])[:-1]
-            limits = np.array([c._limits for c in curves])  # first span, last span, t0, t1
+            ctrl = np.concatenate([c.control_points for c in curves])
+            w = np.concatenate([c.weights for c in curves])[:, None]
+            columns = np.ascontiguousarray(np.concatenate([ctrl * w, w], axis=1).T)  # (dim + 1, total n): Pw
+            ctrl_start = np.cumsum([0] + [c.weights.size for c in curves])[:-1]
+            limits = _span_limits_many(knots, knot_start, int(p))  # first span, last span, t0, t1
             groups[int(p)] = (members, knots, keys, knot_start, columns, ctrl_start, limits)
         return groups
 
