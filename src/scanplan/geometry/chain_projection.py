@@ -7,9 +7,10 @@ from the three nearest samples of a dense grid (what
 of a grid of up to 257 x 257 samples and a k-d tree per surface), every
 ``stride``-th point of a chain (an anchor, the last point included) starts from
 its three nearest samples of a coarse grid alone (8 lines per control point, at
-most 33, plus the knots per direction), and every other point starts once, from the result of the nearer (in
-model space) of its two neighbouring anchors.  The Newton iteration itself is the
-one of :mod:`scanplan.geometry.projection` (The NURBS Book, section 6.1).
+most 33, plus the knots per direction), and every other point starts once, from
+the surface's first-order inverse at the result of the nearer (in model space) of
+its two neighbouring anchors.  The Newton iteration itself is the one of
+:mod:`scanplan.geometry.projection` (The NURBS Book, section 6.1).
 
 A result is kept where the point lies within ``accept_distance`` of the surface
 point found.  The closest point lies no farther from the query point, so the two
@@ -34,11 +35,15 @@ from scanplan.errors import GeometryError
 from scanplan.geometry.nurbs import NurbsSurface, surface_grid_derivatives
 from scanplan.geometry.surface_sets import SurfaceSet
 from scanplan.geometry.projection import (
+    _JAC_K,
+    _JAC_L,
     _SEEDS,
+    _TINY,
     _TREE,
     _affine_patch,
     _box,
     _c0_edges,
+    _closest_on_patches,
     _finish,
     _net_size,
     _newton_terms,
@@ -92,16 +97,44 @@ def _anchors(m: int, stride: int) -> np.ndarray:
     return anchors if anchors[-1] == m - 1 else np.append(anchors, m - 1)
 
 
-def _neighbour_seeds(pts: np.ndarray, anchors: np.ndarray, anchor_uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Indices of the points between anchors and, per point, the uv of its nearer anchor, (r,), (r, 2)."""
-    m = pts.shape[0]
-    rest = np.setdiff1d(np.arange(m), anchors, assume_unique=True)
-    after = np.searchsorted(anchors, rest)  # anchors[after - 1] < rest < anchors[after]
-    before = after - 1
-    d_before = _norms(pts[rest] - pts[anchors[before]], 1)
-    d_after = _norms(pts[rest] - pts[anchors[after]], 1)
-    pick = np.where(d_after < d_before, after, before)
-    return rest, anchor_uv[pick]
+def _neighbour_seeds(
+    members: SurfaceSet, work: list, anchor_results: list
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per item of ``work``, the indices of the points between anchors and their start parameters, (r,), (r, 2).
+
+    A point starts from the surface's first-order inverse at the nearer (in model
+    space) of its two anchors: ``uv_a + (J^T J)^-1 J^T (P - S(uv_a))`` with ``J``
+    the tangents there (a Gauss-Newton step taken with the anchor's derivatives),
+    clipped to the box.  Its error is of second order in the distance to the
+    anchor, whichever way the chain turns between anchors.
+    """
+    owner, uv_a, delta, where = [], [], [], []
+    for j, ((_, pts, lo, hi, anchors, _), (anchor_uv, anchor_xyz, _)) in enumerate(zip(work, anchor_results)):
+        m = pts.shape[0]
+        rest = np.setdiff1d(np.arange(m), anchors, assume_unique=True)
+        after = np.searchsorted(anchors, rest)  # anchors[after - 1] < rest < anchors[after]
+        before = after - 1
+        d_before = _norms(pts[rest] - pts[anchors[before]], 1)
+        d_after = _norms(pts[rest] - pts[anchors[after]], 1)
+        pick = np.where(d_after < d_before, after, before)
+        owner.append(np.full(rest.size, j))
+        uv_a.append(anchor_uv[pick])
+        delta.append(pts[rest] - anchor_xyz[pick])
+        where.append(rest)
+    uv_a, delta = np.concatenate(uv_a), np.concatenate(delta)
+    jac = members.derivatives(np.concatenate(owner), uv_a[:, 0], uv_a[:, 1], 1, total=1)[:, _JAC_K, _JAC_L]
+    gauss = np.einsum("mid,mjd->mij", jac, jac)
+    rhs = np.einsum("mid,md->mi", jac, delta)
+    # a small shift keeps the normal equations solvable where a tangent vanishes (poles)
+    shift = 1e-12 * np.trace(gauss, axis1=1, axis2=2) + _TINY
+    a, b, c = gauss[:, 0, 0] + shift, gauss[:, 0, 1], gauss[:, 1, 1] + shift
+    det = a * c - b * b
+    seeds = uv_a + np.stack([c * rhs[:, 0] - b * rhs[:, 1], a * rhs[:, 1] - b * rhs[:, 0]], axis=1) / det[:, None]
+    out, start = [], 0
+    for (_, _, lo, hi, _, _), rest in zip(work, where):
+        out.append((rest, np.clip(seeds[start : start + rest.size], lo, hi)))
+        start += rest.size
+    return out
 
 
 def _member_edges(members: SurfaceSet, boxes: list) -> list[list[np.ndarray]]:
@@ -194,17 +227,24 @@ def closest_points_along_chains(
     results: list = [None] * n
     work = []  # (index, points, lo, hi, anchors, coarse grid)
     whole = []  # indices of the closed surfaces: the multi-start search for all their points
+    flat = []  # (index, flat parallelogram): the exact minimizers
     for i, (surface, pts_i, box) in enumerate(zip(surfaces, chains, bounds)):
         pts = _query_points(pts_i, 3, "closest_points_along_chains")
         lo, hi = _box(surface.domain, box, "closest_points_along_chains")
-        if pts.shape[0] == 0 or _affine_patch(surface) is not None:
+        if pts.shape[0] == 0:
             results[i] = closest_point_on_surface(surface, pts, bounds=box, tol=tol, max_iter=max_iter)
+            continue
+        patch = _affine_patch(surface)
+        if patch is not None:
+            flat.append((i, (surface, pts, lo, hi, patch)))
             continue
         gu, gv, samples, closed = _coarse_grid(surface, lo, hi, accept_distance)
         if closed and not seams_by_continuity:
             whole.append(i)
             continue
         work.append((i, pts, lo, hi, _anchors(pts.shape[0], int(stride)), (gu, gv, samples)))
+    for (i, _), result in zip(flat, _closest_on_patches([item for _, item in flat])):
+        results[i] = result
     if whole:
         for i, result in zip(
             whole,
@@ -224,8 +264,7 @@ def closest_points_along_chains(
     edges = _member_edges(members, [(lo, hi) for _, _, lo, hi, _, _ in work])
     anchor_results = _newton_batch(members, first, edges, tol, max_iter)
     second, between = [], []
-    for (_, pts, lo, hi, anchors, _), (anchor_uv, _, _) in zip(work, anchor_results):
-        rest, seeds = _neighbour_seeds(pts, anchors, anchor_uv)
+    for (_, pts, lo, hi, _, _), (rest, seeds) in zip(work, _neighbour_seeds(members, work, anchor_results)):
         between.append(rest)
         second.append((pts[rest], lo, hi, seeds, 1))
     rest_results = _newton_batch(members, second, edges, tol, max_iter)

@@ -121,6 +121,9 @@ def _newton_project(evaluate, pts, x, lo, hi, tol, max_iter, size):
     is backtracked until it satisfies the Armijo condition.  Stops on the zero-cosine
     test (|F'.r| <= tol |F'| |r|), on a coincident point (|r| <= tol size), on a
     Newton step shorter than ``tol size`` in model space, or when no step decreases.
+    A coincident point takes its Newton step unchecked where that is also shorter
+    than ``tol size``: it then lies at the foot itself to second order, wherever the
+    iteration started.
 
     The full step of the line search is tried with the derivatives, which the next
     iteration then takes over where that step is accepted (one evaluation per
@@ -155,15 +158,20 @@ def _newton_project(evaluate, pts, x, lo, hi, tol, max_iter, size):
         fixed = ((xi <= low) & (g > 0)) | ((xi >= high) & (g < 0))
         r_len = _norms(r, 1)
         cosine = np.abs(g) / (_norms(jac, 2) * r_len[:, None] + _TINY)
-        done = (r_len <= tol * scale) | np.all((cosine <= tol) | fixed, axis=1)
+        coincident = r_len <= tol * scale
+        done = coincident | np.all((cosine <= tol) | fixed, axis=1)
         step = _newton_step(hess, gauss, g, fixed)
         over = np.abs(step) > high - low  # shorten to at most the box, keeping the direction
         step *= np.min(np.where(over, (high - low) / np.where(over, np.abs(step), 1.0), 1.0), axis=1)[:, None]
+        short = _norms(np.einsum("mid,mi->md", jac, step), 1) <= tol * scale
         f0 = 0.5 * r_len**2
         # values below the rounding error of f are no evidence against a step
         magnitude = _norms(val, 1) + _norms(target, 1)
         slack = 8.0 * _EPS * r_len * magnitude
         new = xi.copy()
+        # a coincident point takes its last step unchecked, where that is as short as the distance test
+        last = np.flatnonzero(coincident & short)
+        new[last] = np.clip(xi[last] + step[last], low[last], high[last])
         rows = np.flatnonzero(~done)
         alpha = 1.0
         for halving in range(30):
@@ -185,7 +193,7 @@ def _newton_project(evaluate, pts, x, lo, hi, tol, max_iter, size):
             rows = rows[~ok]
             alpha *= 0.5
         done[rows] = True  # no decrease along the Newton direction
-        done |= _norms(np.einsum("mid,mi->md", jac, step), 1) <= tol * scale
+        done |= short
         x[todo] = new
         todo = todo[~done]
     return x
@@ -344,7 +352,8 @@ def _affine_patch(surface: NurbsSurface) -> tuple[np.ndarray, np.ndarray] | None
         return None
     u0, u1, v0, v1 = surface.domain
     a = np.column_stack([(p[1, 0] - p[0, 0]) / (u1 - u0), (p[0, 1] - p[0, 0]) / (v1 - v0)])
-    area = np.cross(a[:, 0], a[:, 1])
+    (x0, y0, z0), (x1, y1, z1) = a[:, 0], a[:, 1]
+    area = np.array([y0 * z1 - z0 * y1, z0 * x1 - x0 * z1, x0 * y1 - y0 * x1])  # the cross product
     if np.sqrt(area @ area) <= 1e-9 * np.sqrt(np.sum(a[:, 0] ** 2) * np.sum(a[:, 1] ** 2)):
         return None  # a collapsed patch: left to the Newton iteration
     return p[0, 0] - a[:, 0] * u0 - a[:, 1] * v0, a
@@ -381,6 +390,30 @@ def _closest_on_affine(c: np.ndarray, a: np.ndarray, pts: np.ndarray, lo: np.nda
             out[rows[better]] = cand[better]
             best = np.where(better, f, best)
     return out
+
+
+def _closest_on_patches(items: list) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """:func:`closest_point_on_surface` of several flat parallelograms, each with its own points.
+
+    ``items`` holds per patch ``(surface, points (m, 3), lo, hi, (c, A))`` with ``(c, A)``
+    from :func:`_affine_patch`; the parameters are each patch's exact minimizers
+    (:func:`_closest_on_affine`) and the surface points come from one evaluation of
+    all patches (:class:`scanplan.geometry.surface_sets.SurfaceSet`, the same
+    floating-point operations as the separate call).
+    """
+    from scanplan.geometry.surface_sets import SurfaceSet
+
+    if not items:
+        return []
+    uv = [_closest_on_affine(*patch, pts, lo, hi) for _, pts, lo, hi, patch in items]
+    counts = [x.shape[0] for x in uv]
+    every = np.concatenate(uv)
+    owner = np.repeat(np.arange(len(items)), counts)
+    xyz = SurfaceSet(tuple(item[0] for item in items)).derivatives(owner, every[:, 0], every[:, 1], 0)[:, 0, 0]
+    cuts = np.cumsum(counts)[:-1]
+    return [
+        (uv_i, xyz_i, _norms(xyz_i - item[1], 1)) for item, uv_i, xyz_i in zip(items, uv, np.split(xyz, cuts))
+    ]
 
 
 def _grid_seeds(surface: NurbsSurface, pts: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, int]:
@@ -543,15 +576,21 @@ def closest_points_on_surfaces(
         )
     tol, max_iter = _solver_options(tol, max_iter, "closest_points_on_surfaces")
     results: list = [None] * n
-    batch = []
+    batch, flat = [], []
     for i, (surface, pts_i, box) in enumerate(zip(surfaces, points, bounds)):
         pts = _query_points(pts_i, 3, "closest_points_on_surfaces")
         lo, hi = _box(surface.domain, box, "closest_points_on_surfaces")
-        if pts.shape[0] == 0 or _affine_patch(surface) is not None:
+        if pts.shape[0] == 0:
             results[i] = closest_point_on_surface(surface, pts, bounds=box, tol=tol, max_iter=max_iter)
+            continue
+        patch = _affine_patch(surface)
+        if patch is not None:
+            flat.append((i, (surface, pts, lo, hi, patch)))
             continue
         seeds, k = _grid_seeds(surface, pts, lo, hi)
         batch.append((i, pts, lo, hi, seeds, k))
+    for (i, _), result in zip(flat, _closest_on_patches([item for _, item in flat])):
+        results[i] = result
     if not batch:
         return results
     members = SurfaceSet(tuple(surfaces[item[0]] for item in batch))
