@@ -40,6 +40,7 @@ from typing import TYPE_CHECKING, Callable
 import numpy as np
 
 from scanplan.cad.parametrization import IgesCurve
+from scanplan.cad.sections import IgesWarning
 from scanplan.cad.transforms import apply_to_vectors, apply_transform, entity_transform
 from scanplan.errors import GeometryError, IgesError
 from scanplan.geometry import conics, conversion, power_basis
@@ -182,7 +183,7 @@ class EntityParameters:
         except (TypeError, ValueError):
             bad = next(k for k, v in enumerate(chunk) if isinstance(v, (str, type(None))))
             raise self._error(f"parameter {start + bad + 1} ({name}): expected a number, got {chunk[bad]!r}") from None
-        if not np.all(np.isfinite(arr)):
+        if not np.isfinite(arr).all():
             raise self._error(f"non-finite values among {name}")
         return arr
 
@@ -523,8 +524,6 @@ def _decode_line(iges: IgesFile, de: int, stack: tuple[int, ...]) -> IgesCurve:
     ``P1 + t (P2 - P1)``, ``t`` in [0, 1].  Forms 1 (ray from P1 through P2) and 2
     (line through both) are unbounded: skipped with a warning (no pieces).
     """
-    from scanplan.cad.sections import IgesWarning
-
     entry = iges.entries[de]
     p = EntityParameters(iges, de)
     p1, p2 = p.reals(0, 3, "X1 Y1 Z1"), p.reals(3, 3, "X2 Y2 Z2")
@@ -534,7 +533,7 @@ def _decode_line(iges: IgesFile, de: int, stack: tuple[int, ...]) -> IgesCurve:
         return IgesCurve(de, 110, ())
     if entry.form != 0:
         raise _not_supported(iges, de, f"line form {entry.form} (expected 0, 1 or 2)")
-    if np.array_equal(p1, p2):
+    if (p1 == p2).all():
         raise iges.error("line has coincident end points", entity=de)
     # conversion.line_segment without its checks: reals() gave two finite 3-vectors
     curve = NurbsCurve(1, _LINE_KNOTS, np.stack([p1, p2]), np.ones(2))
@@ -606,11 +605,11 @@ def _decode_bspline(iges: IgesFile, de: int, stack: tuple[int, ...]) -> IgesCurv
     weights = p.reals(6 + n_knots, k + 1, "weights")
     ctrl = p.reals(7 + n_knots + k, 3 * (k + 1), "control points").reshape(k + 1, 3)
     base = 7 + n_knots + 4 * k + 3
-    if np.any(np.diff(knots) < 0):
+    if (knots[1:] < knots[:-1]).any():
         raise iges.error("B-spline curve knots decrease", entity=de)
     if polynomial:
         weights = np.ones(k + 1)
-    elif np.any(weights <= 0):
+    elif (weights <= 0).any():
         raise iges.error("B-spline curve has non-positive weights (PROP3 = 0)", entity=de)
     curve = NurbsCurve(m, knots, ctrl, weights)
     lo, hi = curve.domain
