@@ -6,11 +6,14 @@ from the three nearest samples of a dense grid (what
 :func:`scanplan.geometry.projection.closest_points_on_surfaces` does, at the cost
 of a grid of up to 257 x 257 samples and a k-d tree per surface), every
 ``stride``-th point of a chain (an anchor, the last point included) starts from
-its three nearest samples of a coarse grid alone (8 lines per control point, at
-most 33, plus the knots per direction), and every other point starts once, from
+its nearest sample of a coarse grid alone (8 lines per control point, at most 33,
+plus the knots per direction; the second and third nearest too where that start
+ends farther than ``accept_distance``), and every other point starts once, from
 the surface's first-order inverse at the result of the nearer (in model space) of
-its two neighbouring anchors.  The Newton iteration itself is the one of
-:mod:`scanplan.geometry.projection` (The NURBS Book, section 6.1).
+its two neighbouring anchors.  The iteration itself is the one of
+:mod:`scanplan.geometry.projection` (The NURBS Book, section 6.1) in its
+Gauss-Newton form (first derivatives only), which converges as Newton's does for
+points on the surface, the only ones kept.
 
 A result is kept where the point lies within ``accept_distance`` of the surface
 point found.  The closest point lies no farther from the query point, so the two
@@ -137,6 +140,36 @@ def _neighbour_seeds(
     return out
 
 
+def _anchor_batch(members: SurfaceSet, work: list, edges: list, reach: float, tol: float, max_iter: int) -> list:
+    """Per item of ``work``, ``(uv, xyz, dist)`` of its anchors, each from its coarse-grid samples.
+
+    An anchor starts from its nearest sample; where that result lies farther than
+    ``reach`` from the anchor, the anchor also starts from its second and third
+    nearest samples and keeps the best of the three results.
+    """
+    seeds = [_coarse_seeds(*grid, pts[anchors]) for _, pts, _, _, anchors, grid in work]
+    first = _newton_batch(
+        members,
+        [(pts[anchors], lo, hi, s.reshape(-1, k, 2)[:, 0], 1) for (_, pts, lo, hi, anchors, _), (s, k) in zip(work, seeds)],
+        edges, tol, max_iter,
+    )
+    astray = [np.flatnonzero(~(dist <= reach)) if k > 1 else np.empty(0, dtype=int) for (_, _, dist), (_, k) in zip(first, seeds)]
+    if not any(a.size for a in astray):
+        return first
+    more = _newton_batch(
+        members,
+        [
+            (pts[anchors[a]], lo, hi, s.reshape(-1, k, 2)[a, 1:].reshape(-1, 2), k - 1)
+            for (_, pts, lo, hi, anchors, _), (s, k), a in zip(work, seeds, astray)
+        ],
+        edges, tol, max_iter,
+    )
+    for (uv, xyz, dist), a, (uv_m, xyz_m, dist_m) in zip(first, astray, more):
+        better = dist_m < dist[a]
+        uv[a[better]], xyz[a[better]], dist[a[better]] = uv_m[better], xyz_m[better], dist_m[better]
+    return first
+
+
 def _member_edges(members: SurfaceSet, boxes: list) -> list[list[np.ndarray]]:
     """Per parameter, per member: ``[lo, creases..., hi]`` of its box (:func:`~scanplan.geometry.projection._c0_edges`)."""
     return [
@@ -146,7 +179,7 @@ def _member_edges(members: SurfaceSet, boxes: list) -> list[list[np.ndarray]]:
 
 
 def _newton_batch(members, items, edges, tol, max_iter):
-    """Newton iteration of several surfaces' points from given seeds, in one batch.
+    """Gauss-Newton iteration of several surfaces' points from given seeds, in one batch.
 
     ``members`` is a :class:`~scanplan.geometry.surface_sets.SurfaceSet`, ``edges``
     per parameter the members' cell edges (:func:`_member_edges`); ``items`` holds
@@ -165,7 +198,9 @@ def _newton_batch(members, items, edges, tol, max_iter):
     def evaluate(uv: np.ndarray, order: int, rows: np.ndarray):
         return _newton_terms(members.derivatives(owner[rows], uv[:, 0], uv[:, 1], order, total=order), order)
 
-    uv = _project_cells(evaluate, rep, seeds, edges, tol, max_iter, size, owner)
+    # Gauss-Newton: a result is kept only within accept_distance of the surface, where it
+    # converges as Newton does (a zero residual), and it needs no second derivatives
+    uv = _project_cells(evaluate, rep, seeds, edges, tol, max_iter, size, owner, order=1)
     values = members.derivatives(owner, uv[:, 0], uv[:, 1], 0)[:, 0, 0]
     cuts = np.cumsum(counts)[:-1]
     out = []
@@ -257,12 +292,8 @@ def closest_points_along_chains(
     if not work:
         return results
     members = SurfaceSet(tuple(surfaces[w[0]] for w in work))
-    first = []
-    for _, pts, lo, hi, anchors, grid in work:
-        seeds, k = _coarse_seeds(*grid, pts[anchors])
-        first.append((pts[anchors], lo, hi, seeds, k))
     edges = _member_edges(members, [(lo, hi) for _, _, lo, hi, _, _ in work])
-    anchor_results = _newton_batch(members, first, edges, tol, max_iter)
+    anchor_results = _anchor_batch(members, work, edges, accept_distance, tol, max_iter)
     second, between = [], []
     for (_, pts, lo, hi, _, _), (rest, seeds) in zip(work, _neighbour_seeds(members, work, anchor_results)):
         between.append(rest)

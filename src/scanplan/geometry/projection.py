@@ -109,13 +109,15 @@ def _newton_step(hess: np.ndarray, gauss: np.ndarray, g: np.ndarray, fixed: np.n
     return -np.stack([c * g[:, 0] - b * g[:, 1], a * g[:, 1] - b * g[:, 0]], axis=1) / det[:, None]
 
 
-def _newton_project(evaluate, pts, x, lo, hi, tol, max_iter, size):
+def _newton_project(evaluate, pts, x, lo, hi, tol, max_iter, size, order=2):
     """Projected, damped Newton iteration for ``min |F(x) - P|^2 / 2`` on boxes (eq. 6.6-6.8).
 
     ``evaluate(x, 2, rows)`` gives ``(F (m, dim), F' (m, d, dim), F'' (m, d, d, dim))`` and
     ``evaluate(x, 0, rows)`` gives ``F`` (``rows`` the indices of ``x``'s points among
     ``pts``); ``lo`` and ``hi`` (m, d) are one box per point and ``size`` a scalar or
-    one per point.
+    one per point.  With ``order`` 1 the iteration is Gauss-Newton's, on
+    ``evaluate(x, 1, rows)``, which gives ``(F, F')``: as fast as Newton's near a
+    zero residual (points on the surface), without second derivatives.
     Where the full Hessian is not positive definite the Gauss-Newton matrix takes
     its place, variables held on a bound by the gradient are frozen, and every step
     is backtracked until it satisfies the Armijo condition.  Stops on the zero-cosine
@@ -131,30 +133,30 @@ def _newton_project(evaluate, pts, x, lo, hi, tol, max_iter, size):
     """
     x = np.clip(x, lo, hi)
     todo = np.arange(x.shape[0])
-    # derivatives at x of the rows whose last accepted step was a full one
-    buf_val = buf_jac = buf_hes = None
+    # derivatives at x of the rows whose last accepted step was a full one: F, F' (and F'')
+    buf = None
     known = np.zeros(x.shape[0], dtype=bool)
     for _ in range(max_iter):
         if todo.size == 0:
             break
         xi, target, low, high = x[todo], pts[todo], lo[todo], hi[todo]
-        if buf_val is None:
-            val, jac, hes = evaluate(xi, 2, todo)
-            buf_val = np.empty((x.shape[0],) + val.shape[1:])
-            buf_jac = np.empty((x.shape[0],) + jac.shape[1:])
-            buf_hes = np.empty((x.shape[0],) + hes.shape[1:])
+        if buf is None:
+            terms = evaluate(xi, order, todo)
+            buf = [np.empty((x.shape[0],) + t.shape[1:]) for t in terms]
         else:
             need = ~known[todo]
             if need.any():
                 rows_need = todo[need]
-                buf_val[rows_need], buf_jac[rows_need], buf_hes[rows_need] = evaluate(xi[need], 2, rows_need)
-            val, jac, hes = buf_val[todo], buf_jac[todo], buf_hes[todo]
+                for t, b in zip(evaluate(xi[need], order, rows_need), buf):
+                    b[rows_need] = t
+            terms = [b[todo] for b in buf]
         known[todo] = False
+        val, jac = terms[0], terms[1]
         scale = size[todo] if isinstance(size, np.ndarray) else size
         r = val - target
         g = np.einsum("mid,md->mi", jac, r)
         gauss = np.einsum("mid,mjd->mij", jac, jac)
-        hess = gauss + np.einsum("mijd,md->mij", hes, r)
+        hess = gauss + np.einsum("mijd,md->mij", terms[2], r) if order == 2 else gauss
         fixed = ((xi <= low) & (g > 0)) | ((xi >= high) & (g < 0))
         r_len = _norms(r, 1)
         cosine = np.abs(g) / (_norms(jac, 2) * r_len[:, None] + _TINY)
@@ -179,7 +181,8 @@ def _newton_project(evaluate, pts, x, lo, hi, tol, max_iter, size):
                 break
             cand = np.clip(xi[rows] + alpha * step[rows], low[rows], high[rows])
             if halving == 0:
-                c_val, c_jac, c_hes = evaluate(cand, 2, todo[rows])
+                c_terms = evaluate(cand, order, todo[rows])
+                c_val = c_terms[0]
             else:
                 c_val = evaluate(cand, 0, todo[rows])
             fc = 0.5 * np.sum((c_val - target[rows]) ** 2, axis=1)
@@ -188,7 +191,8 @@ def _newton_project(evaluate, pts, x, lo, hi, tol, max_iter, size):
             new[rows[ok]] = cand[ok]
             if halving == 0:
                 kept = todo[rows[ok]]
-                buf_val[kept], buf_jac[kept], buf_hes[kept] = c_val[ok], c_jac[ok], c_hes[ok]
+                for t, b in zip(c_terms, buf):
+                    b[kept] = t[ok]
                 known[kept] = True
             rows = rows[~ok]
             alpha *= 0.5
@@ -218,7 +222,7 @@ def _c0_edges(knots: np.ndarray, degree: int, lo: float, hi: float) -> np.ndarra
     return np.concatenate(([lo], inner, [hi]))
 
 
-def _project_cells(evaluate, pts, seeds, edges, tol, max_iter, size, owner=None):
+def _project_cells(evaluate, pts, seeds, edges, tol, max_iter, size, owner=None, order=2):
     """Newton projection cell by cell, the cells being split by C0 knot lines (creases).
 
     Inside a cell the surface (curve) is smooth, so a crease is handled as a bound of
@@ -231,7 +235,8 @@ def _project_cells(evaluate, pts, seeds, edges, tol, max_iter, size, owner=None)
     (m,) int, per parameter a list of such arrays, one per owner (the surface of
     each point, see :func:`closest_points_on_surfaces`), ``size`` then one per point.
     Every point is iterated on its own, with the rounds of crease crossing its own
-    edges allow.  Returns (m, d).
+    edges allow; ``order`` is that of :func:`_newton_project` (1: Gauss-Newton).
+    Returns (m, d).
     """
     m = seeds.shape[0]
     if owner is None:
@@ -270,7 +275,7 @@ def _project_cells(evaluate, pts, seeds, edges, tol, max_iter, size, owner=None)
         sub_size = size[active] if isinstance(size, np.ndarray) else size
         x[active] = _newton_project(
             lambda xs, order, rows, _a=active: evaluate(xs, order, _a[rows]),
-            pts[active], x[active], low, high, tol, max_iter, sub_size,
+            pts[active], x[active], low, high, tol, max_iter, sub_size, order,
         )
         xa, moves = x[active], np.zeros(active.size, dtype=bool)
         for a, (t, n) in enumerate(zip(table, count)):
@@ -282,14 +287,14 @@ def _project_cells(evaluate, pts, seeds, edges, tol, max_iter, size, owner=None)
                 continue
             rows = active[on]
             xo, co, target = xa[on], c[on], pts[rows]
-            val, jac, _ = evaluate(xo, 2, rows)
+            val, jac = evaluate(xo, order, rows)[:2]
             g = np.einsum("md,md->m", jac[:, a], val - target)
             down = (xo[:, a] <= low[on, a]) & (co > 0) & (g > 0)
             up = (xo[:, a] >= high[on, a]) & (co < last_cell[on]) & (g < 0)
             other = xo.copy()
             other[down, a] = np.nextafter(t[who[on][down], co[down]], -np.inf)
             other[up, a] = t[who[on][up], co[up] + 1]
-            val_o, jac_o, _ = evaluate(other, 2, rows)
+            val_o, jac_o = evaluate(other, order, rows)[:2]
             g_o = np.einsum("md,md->m", jac_o[:, a], val_o - target)
             go = (down & (g_o > 0)) | (up & (g_o < 0))
             cell[rows[go], a] += np.where(up[go], 1, -1)
@@ -445,9 +450,12 @@ def _grid_seeds(surface: NurbsSurface, pts: np.ndarray, lo: np.ndarray, hi: np.n
 
 
 def _newton_terms(d: np.ndarray, order: int):
-    """``S`` (order 0), or ``(S, (S_u, S_v), ((S_uu, S_uv), (S_uv, S_vv)))`` from a derivative table."""
+    """``S`` (order 0), ``(S, (S_u, S_v))`` (order 1) or ``(S, (S_u, S_v), ((S_uu, S_uv), (S_uv, S_vv)))``
+    (order 2) from a derivative table."""
     if order == 0:
         return d[:, 0, 0]
+    if order == 1:
+        return d[:, 0, 0], d[:, _JAC_K, _JAC_L]
     return d[:, 0, 0], d[:, _JAC_K, _JAC_L], d[:, _HES_K, _HES_L]
 
 
