@@ -303,23 +303,26 @@ def _reason(exc: ScanplanError) -> str:
 
 
 def _model_extent(iges) -> float:
-    """Extent of the model from its curves' and points' coordinates (file units)."""
+    """Extent of the model from its curves' control points (file units).
+
+    The diagonal of the box around the control points of every model-space line,
+    arc and B-spline curve (110, 100, 126 not marked 2D parametric) that decodes;
+    1.0 when there is none.  The curves are decoded through the file's memo, so the
+    faces that use them later find them decoded.
+    """
     from scanplan.cad.curves import decode_curve
 
-    lo = np.full(3, np.inf)
-    hi = np.full(3, -np.inf)
+    points = []
     for de, entry in iges.entries.items():
         if entry.entity_type in (126, 110, 100) and entry.entity_use != 5:
             try:
-                for c in decode_curve(iges, de):
-                    pts = c.control_points
-                    lo = np.minimum(lo, pts.min(axis=0))
-                    hi = np.maximum(hi, pts.max(axis=0))
+                points.extend(c.control_points for c in decode_curve(iges, de))
             except ScanplanError:
                 continue
-    if not np.all(np.isfinite(lo)):
+    if not points:
         return 1.0
-    return float(np.linalg.norm(hi - lo)) or 1.0
+    points = np.concatenate(points)
+    return float(np.linalg.norm(points.max(axis=0) - points.min(axis=0))) or 1.0
 
 
 def _flip_u(surface: NurbsSurface, domain: TrimmedDomain) -> tuple[NurbsSurface, TrimmedDomain]:
