@@ -12,8 +12,13 @@ import warnings
 from collections import Counter
 from pathlib import Path
 
+import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
+from scanplan.cad import records as records_module
+from scanplan.cad import sections
 from scanplan.cad.sections import IgesFile, IgesWarning, parse_iges, read_iges
 from scanplan.cad.units import unit_factor_mm
 from scanplan.errors import IgesError
@@ -209,6 +214,100 @@ def test_real_files_specific_facts():
     strings = [v for p in bored.parameters.values() for v in p if isinstance(v, str)]
     assert "Sólido1" in strings                                         # 8H counts bytes
     assert read_iges(DATA / "gmsh/model1.igs").units == ("IN", 25.4)
+
+
+# ------------------------------------------- whole-column reading against one by one
+def _split_line_by_line(data: bytes) -> tuple[dict, dict]:
+    text = data.decode("latin-1")
+    lines = text.split("\n")
+    while lines and not lines[-1].strip(" \r"):
+        lines.pop()
+    notes = sections._Notes("t.igs")
+    return sections._sections_line_by_line(lines, "t.igs", notes, True, text.isascii())
+
+
+@pytest.mark.parametrize("path", REAL_FILES, ids=lambda p: p.name)
+def test_real_file_read_at_once_agrees_with_line_by_line(path):
+    """Sections, directory rows and number records: the bulk readers give what the careful ones give."""
+    data = path.read_bytes()
+    quick = sections._well_formed_sections(data)
+    careful = _split_line_by_line(data)
+    if quick is not None:
+        assert quick == careful
+    records, first = careful
+    d, p_count = records["D"], len(records["P"])
+    assert records_module._directory_columns(d, p_count).tolist() == \
+        records_module._directory_rows(d, first["D"], p_count, "t.igs")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", IgesWarning)
+        iges = read_iges(path)
+    pdelim = iges.global_section.parameter_delimiter
+    rdelim = iges.global_section.record_delimiter
+    notes = sections._Notes("t.igs")
+    for entry in iges.entries.values():
+        begin = entry.parameter_pointer - 1
+        text = "".join(line[:64] for line in records["P"][begin:begin + entry.parameter_line_count])
+        fast = records_module._fast_record(text, pdelim, rdelim)
+        if fast is not None:
+            locator = records_module._Locator("t.igs", "P", 1, 64, entry.number)
+            slow = records_module._read_record(text, 0, pdelim, rdelim, locator, notes)[0]
+            assert [(type(v), v) for v in fast] == [(type(v), v) for v in slow]
+
+
+def test_sequence_numbers_of_any_padding_are_read_at_once():
+    """Blank-padded, zero-padded and partly zero-padded sequence numbers: the whole-column path reads them."""
+    lines = _lines_of(build([POINT, LINE]))
+    lines[1] = lines[1][:73] + "0000001"
+    lines[2] = lines[2][:73] + "    002"
+    data = ("\r\n".join(lines) + "\r\n\r\n").encode()
+    assert sections._well_formed_sections(data) == _split_line_by_line(data.replace(b"\r", b""))
+    assert parse_iges(data).parameters == parse_iges(build([POINT, LINE])).parameters
+    lines[3] = lines[3][:73] + "3      "                  # left-aligned: line by line only
+    data = "\n".join(lines).encode()
+    assert sections._well_formed_sections(data) is None
+    assert parse_iges(data).parameters == parse_iges(build([POINT, LINE])).parameters
+
+
+_FIELD_BYTES = st.sampled_from(list(" 0123456789+-x"))
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.lists(st.text(_FIELD_BYTES, min_size=8, max_size=8), min_size=1, max_size=6))
+def test_directory_fields_read_at_once_as_one_by_one(fields):
+    """_integer_fields reads a field exactly where _field_int does, to the same value."""
+    cells = np.frombuffer("".join(fields).encode(), dtype=np.uint8).reshape(len(fields), 8)
+    values, readable = records_module._integer_fields(cells)
+    for field, value, ok in zip(fields, values.tolist(), readable.tolist()):
+        try:
+            expected = records_module._field_int(field, "f", "t.igs", 1, 1)
+        except IgesError:
+            assert not ok, field
+        else:
+            assert ok and value == expected, field
+
+
+_TOKENS = st.one_of(
+    st.integers(-10**20, 10**20).map(str),
+    st.floats(allow_nan=False, allow_infinity=False).map(repr),
+    st.sampled_from(["", " ", "1.", ".5", "+.5", "-0", "1D3", "1.5d-2", "2e+300", "1E999",
+                     "1.2.3", "1E", "--1", "1 2", " 7 ", "0000000000000000000001", "E5",
+                     ".", "+", "1e5", "3HA,B", "1H;", "x"]),
+)
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.lists(_TOKENS, min_size=1, max_size=12))
+def test_fast_record_reads_what_the_careful_reader_reads(tokens):
+    """_fast_record gives _read_record's values (and types), or leaves the record to it."""
+    text = ",".join(tokens).replace("inf", "x") + ";"
+    fast = records_module._fast_record(text, ",", ";")
+    locator = records_module._Locator("t.igs", "P", 1, 64, 1)
+    try:
+        slow = records_module._read_record(text, 0, ",", ";", locator, sections._Notes("t.igs"))[0]
+    except IgesError:
+        assert fast is None
+    else:
+        assert fast is None or [(type(v), v) for v in fast] == [(type(v), v) for v in slow]
 
 
 # -------------------------------------------------------------- hand-made features
