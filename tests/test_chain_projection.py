@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from scanplan.errors import GeometryError
-from scanplan.geometry.chain_projection import closest_points_along_chains
-from scanplan.geometry.conversion import cylinder_patch
+from scanplan.geometry.chain_projection import _smooth_knots, closest_points_along_chains
+from scanplan.geometry.conversion import cylinder_patch, torus_patch
 from scanplan.geometry.nurbs import NurbsSurface, surface_derivatives, surface_points
-from scanplan.geometry.projection import closest_points_on_surfaces
+from scanplan.geometry.projection import _c0_edges, closest_points_on_surfaces
 
 
 def wavy_surface(rng: np.random.Generator) -> NurbsSurface:
@@ -96,3 +96,41 @@ def test_bad_arguments_raise():
         closest_points_along_chains([s], [np.zeros((3, 3))], accept_distance=1e-3, stride=0)
     with pytest.raises(GeometryError):
         closest_points_along_chains([s], [], accept_distance=1e-3)
+
+
+def test_the_knots_of_rational_circles_are_smooth_and_a_kink_is_not():
+    torus = torus_patch(np.zeros(3), [0, 0, 1.0], [1.0, 0, 0], 40.0, 10.0, (0.0, 2 * np.pi), (-np.pi, np.pi))
+    for knots, degree, pw in (
+        (torus.knots_u, torus.degree_u, torus.homogeneous),
+        (torus.knots_v, torus.degree_v, torus.homogeneous.transpose(1, 0, 2)),
+    ):
+        inner = _c0_edges(knots, degree, knots[0], knots[-1])[1:-1]
+        assert inner.size >= 3  # the double knots between the circles' arcs
+        np.testing.assert_array_equal(_smooth_knots(knots, degree, pw, 1e-10), inner)
+    # a folded sheet: degree 1 across the fold, which bends by 10 degrees
+    bend = np.deg2rad(10.0)
+    rows = np.array([[-50.0, 0.0, 0.0], [0.0, 0.0, 0.0], [50.0 * np.cos(bend), 0.0, 50.0 * np.sin(bend)]])
+    ctrl = np.stack([rows, rows + [0.0, 30.0, 0.0]], axis=1)
+    folded = NurbsSurface(1, 1, [0, 0, 0.5, 1, 1], [0, 0, 1, 1], ctrl, np.ones((3, 2)))
+    assert _smooth_knots(folded.knots_u, 1, folded.homogeneous, 1e-10).size == 0
+    # straight (no bend, even speed): smooth
+    flat_rows = np.array([[-50.0, 0.0, 0.0], [0.0, 0.0, 0.0], [50.0, 0.0, 0.0]])
+    flat = NurbsSurface(1, 1, [0, 0, 0.5, 1, 1], [0, 0, 1, 1], np.stack([flat_rows, flat_rows + [0, 30.0, 0]], axis=1), np.ones((3, 2)))
+    np.testing.assert_array_equal(_smooth_knots(flat.knots_u, 1, flat.homogeneous, 1e-10), [0.5])
+
+
+def test_chains_across_smooth_knots_and_a_crease_find_their_own_parameters():
+    torus = torus_patch(np.zeros(3), [0, 0, 1.0], [1.0, 0, 0], 40.0, 10.0, (0.0, 2 * np.pi), (-np.pi, np.pi))
+    t = np.linspace(0.1, 0.9, 200)
+    uv_torus = np.column_stack([t * 2 * np.pi, 0.3 + 0.2 * np.sin(5 * t)])
+    bend = np.deg2rad(30.0)
+    rows = np.array([[-50.0, 0.0, 0.0], [0.0, 0.0, 0.0], [50.0 * np.cos(bend), 0.0, 50.0 * np.sin(bend)]])
+    folded = NurbsSurface(1, 1, [0, 0, 0.5, 1, 1], [0, 0, 1, 1], np.stack([rows, rows + [0, 30.0, 0]], axis=1), np.ones((3, 2)))
+    uv_fold = np.column_stack([np.linspace(0.05, 0.95, 101), np.linspace(0.1, 0.9, 101)])  # crosses the fold at u = 0.5
+    surfaces = [torus, folded]
+    uvs = [uv_torus, uv_fold]
+    chains = [surface_points(s, uv[:, 0], uv[:, 1]) for s, uv in zip(surfaces, uvs)]
+    got = closest_points_along_chains(surfaces, chains, accept_distance=1e-6)
+    for uv_true, (uv, _, dist) in zip(uvs, got):
+        np.testing.assert_allclose(uv, uv_true, atol=1e-9)
+        assert dist.max() <= 1e-9

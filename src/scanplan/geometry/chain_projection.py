@@ -170,12 +170,63 @@ def _anchor_batch(members: SurfaceSet, work: list, edges: list, reach: float, to
     return first
 
 
-def _member_edges(members: SurfaceSet, boxes: list) -> list[list[np.ndarray]]:
-    """Per parameter, per member: ``[lo, creases..., hi]`` of its box (:func:`~scanplan.geometry.projection._c0_edges`)."""
-    return [
-        [_c0_edges(s.knots_u, s.degree_u, lo[0], hi[0]) for s, (lo, hi) in zip(members.surfaces, boxes)],
-        [_c0_edges(s.knots_v, s.degree_v, lo[1], hi[1]) for s, (lo, hi) in zip(members.surfaces, boxes)],
-    ]
+def _smooth_knots(knots: np.ndarray, degree: int, pw: np.ndarray, tol: float) -> np.ndarray:
+    """The inner knots of multiplicity ``degree`` across which the surface is C1 after all.
+
+    ``pw`` (n, k, 4) are the homogeneous control points, the first index along
+    ``knots``.  At such a knot ``u*`` the surface interpolates the net's row ``r``
+    (points ``S_j``, weights ``w_j``), and its homogeneous first derivatives there
+    are, from the left and from the right (The NURBS Book, section 3.3),
+    ``D_L = p (Pw_r - Pw_r-1) / (u* - u_prev)`` and ``D_R = p (Pw_r+1 - Pw_r) / (u_next - u*)``,
+    those of the rows' curves ``c'_j = (D_xyz - D_w S_j) / w_j``.  Anywhere on the
+    knot line the rational derivative ``(A' - w' S) / w`` then jumps by at most
+    ``(max_j w_j |c'_R,j - c'_L,j| + max_j |dw_j - lambda w_j| diam(S_j)) / min_j w_j``,
+    with ``dw_j`` the jumps of the weights' derivatives and ``lambda`` their fit to
+    ``w_j`` (a rational circle's knots have both terms zero).  A knot is smooth where
+    that is at most ``tol`` of the largest ``|c'_L,j|``.
+    """
+    values, first, counts = np.unique(knots, return_index=True, return_counts=True)
+    smooth = []
+    for u, f, c in zip(values, first, counts):
+        r = f - 1  # knots[r + 1 : r + p + 1] == u*
+        if c != degree or r < 1 or r + 1 >= pw.shape[0]:
+            continue
+        d_left = degree * (pw[r] - pw[r - 1]) / (u - knots[r])
+        d_right = degree * (pw[r + 1] - pw[r]) / (knots[r + degree + 1] - u)
+        w = pw[r, :, 3]
+        points = pw[r, :, :3] / w[:, None]
+        c_left = (d_left[:, :3] - d_left[:, 3:] * points) / w[:, None]
+        c_right = (d_right[:, :3] - d_right[:, 3:] * points) / w[:, None]
+        dw = d_right[:, 3] - d_left[:, 3]
+        lam = np.sum(dw * w) / np.sum(w * w)
+        diam = np.sqrt(np.sum(np.ptp(points, axis=0) ** 2))
+        bound = (np.max(w * _norms(c_right - c_left, 1)) + np.max(np.abs(dw - lam * w)) * diam) / w.min()
+        if bound <= tol * _norms(c_left, 1).max():
+            smooth.append(u)
+    return np.array(smooth)
+
+
+def _member_edges(members: SurfaceSet, boxes: list, tol: float) -> tuple[list, list]:
+    """Per parameter, per member: the box's ``[lo, creases..., hi]`` for the iteration, and its
+    ``[lo, C0 knots..., hi]`` (:func:`~scanplan.geometry.projection._c0_edges`).
+
+    The creases are the C0 knots less those across which the surface is C1
+    (:func:`_smooth_knots`): the iteration crosses these as any other knot.
+    """
+    knots, creases = [], []
+    for axis in (0, 1):
+        per_knots, per_creases = [], []
+        for s, (lo, hi) in zip(members.surfaces, boxes):
+            t, p = (s.knots_u, s.degree_u) if axis == 0 else (s.knots_v, s.degree_v)
+            e = _c0_edges(t, p, lo[axis], hi[axis])
+            per_knots.append(e)
+            if e.size > 2:
+                pw = s.homogeneous if axis == 0 else s.homogeneous.transpose(1, 0, 2)
+                e = np.concatenate(([e[0]], np.setdiff1d(e[1:-1], _smooth_knots(t, p, pw, tol)), [e[-1]]))
+            per_creases.append(e)
+        knots.append(per_knots)
+        creases.append(per_creases)
+    return creases, knots
 
 
 def _newton_batch(members, items, edges, tol, max_iter):
@@ -292,7 +343,7 @@ def closest_points_along_chains(
     if not work:
         return results
     members = SurfaceSet(tuple(surfaces[w[0]] for w in work))
-    edges = _member_edges(members, [(lo, hi) for _, _, lo, hi, _, _ in work])
+    edges, knot_edges = _member_edges(members, [(lo, hi) for _, _, lo, hi, _, _ in work], tol)
     anchor_results = _anchor_batch(members, work, edges, accept_distance, tol, max_iter)
     second, between = [], []
     for (_, pts, lo, hi, _, _), (rest, seeds) in zip(work, _neighbour_seeds(members, work, anchor_results)):
@@ -310,7 +361,7 @@ def closest_points_along_chains(
         results[i] = (uv, xyz, dist)
         assembled.append((uv, xyz, dist))
     for j, (_, _, lo, hi, _, _), (uv, _, _) in zip(range(len(work)), work, assembled):
-        _snap_to_edges(uv, (edges[0][j], edges[1][j]), lo, hi)
+        _snap_to_edges(uv, (knot_edges[0][j], knot_edges[1][j]), lo, hi)
     on_seam = _on_seams(members, [(lo, hi) for _, _, lo, hi, _, _ in work], assembled, accept_distance)
     for (i, pts, lo, hi, _, _), (uv, _, dist), seam in zip(work, assembled, on_seam):
         if seams_by_continuity:
@@ -350,9 +401,9 @@ def closest_points_along_chains(
 
 
 def _snap_to_edges(uv: np.ndarray, edges: tuple[np.ndarray, np.ndarray], lo: np.ndarray, hi: np.ndarray) -> None:
-    """Put parameters within ``1e-9`` of the box width from a crease or a box side on it, in place.
+    """Put parameters within ``1e-9`` of the box width from a C0 knot or a box side on it, in place.
 
-    ``edges`` are the box's ``[lo, creases..., hi]`` per parameter.
+    ``edges`` are the box's ``[lo, C0 knots..., hi]`` per parameter.
 
     The multi-start search finds a point on a knot line exactly there (its seeds
     include the knots); a start from a neighbour stops within the Newton
