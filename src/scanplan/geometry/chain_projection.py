@@ -186,24 +186,22 @@ def _smooth_knots(knots: np.ndarray, degree: int, pw: np.ndarray, tol: float) ->
     that is at most ``tol`` of the largest ``|c'_L,j|``.
     """
     values, first, counts = np.unique(knots, return_index=True, return_counts=True)
-    smooth = []
-    for u, f, c in zip(values, first, counts):
-        r = f - 1  # knots[r + 1 : r + p + 1] == u*
-        if c != degree or r < 1 or r + 1 >= pw.shape[0]:
-            continue
-        d_left = degree * (pw[r] - pw[r - 1]) / (u - knots[r])
-        d_right = degree * (pw[r + 1] - pw[r]) / (knots[r + degree + 1] - u)
-        w = pw[r, :, 3]
-        points = pw[r, :, :3] / w[:, None]
-        c_left = (d_left[:, :3] - d_left[:, 3:] * points) / w[:, None]
-        c_right = (d_right[:, :3] - d_right[:, 3:] * points) / w[:, None]
-        dw = d_right[:, 3] - d_left[:, 3]
-        lam = np.sum(dw * w) / np.sum(w * w)
-        diam = np.sqrt(np.sum(np.ptp(points, axis=0) ** 2))
-        bound = (np.max(w * _norms(c_right - c_left, 1)) + np.max(np.abs(dw - lam * w)) * diam) / w.min()
-        if bound <= tol * _norms(c_left, 1).max():
-            smooth.append(u)
-    return np.array(smooth)
+    r = first - 1  # knots[r + 1 : r + p + 1] == u*
+    pick = (counts == degree) & (r >= 1) & (r + 1 < pw.shape[0])
+    u, r = values[pick], r[pick]
+    if r.size == 0:
+        return u
+    d_left = degree * (pw[r] - pw[r - 1]) / (u - knots[r])[:, None, None]  # (knots, rows, 4)
+    d_right = degree * (pw[r + 1] - pw[r]) / (knots[r + degree + 1] - u)[:, None, None]
+    w = pw[r, :, 3]
+    points = pw[r, :, :3] / w[..., None]
+    c_left = (d_left[..., :3] - d_left[..., 3:] * points) / w[..., None]
+    c_right = (d_right[..., :3] - d_right[..., 3:] * points) / w[..., None]
+    dw = d_right[..., 3] - d_left[..., 3]
+    lam = np.sum(dw * w, axis=1) / np.sum(w * w, axis=1)
+    diam = _norms(points.max(axis=1) - points.min(axis=1), 1)
+    bound = (np.max(w * _norms(c_right - c_left, 2), axis=1) + np.max(np.abs(dw - lam[:, None] * w), axis=1) * diam) / w.min(axis=1)
+    return u[bound <= tol * _norms(c_left, 2).max(axis=1)]
 
 
 def _member_edges(members: SurfaceSet, boxes: list, tol: float) -> tuple[list, list]:
