@@ -307,16 +307,17 @@ def _model_extent(iges) -> float:
 
     The diagonal of the box around the control points of every model-space line,
     arc and B-spline curve (110, 100, 126 not marked 2D parametric) that decodes;
-    1.0 when there is none.  The curves are decoded through the file's memo, so the
-    faces that use them later find them decoded.
+    1.0 when there is none.  B-spline curves are decoded through the file's memo
+    (the faces that use them find them decoded); lines and arcs, which are often
+    left to the faces' parameter-space curves, are only read.
     """
-    from scanplan.cad.curves import decode_curve
+    from scanplan.cad.curves import curve_control_points
 
     points = []
     for de, entry in iges.entries.items():
         if entry.entity_type in (126, 110, 100) and entry.entity_use != 5:
             try:
-                points.extend(c.control_points for c in decode_curve(iges, de))
+                points.extend(curve_control_points(iges, de))
             except ScanplanError:
                 continue
     if not points:
