@@ -63,8 +63,9 @@ __all__ = ["closest_points_along_chains"]
 
 
 def _coarse_grid(surface: NurbsSurface, lo: np.ndarray, hi: np.ndarray, reach: float):
-    """The coarse grid ``(gu, gv, samples (n_u, n_v, 3))`` over the box, and whether the
-    surface meets itself across the box (its first and last grid lines within ``reach``).
+    """The coarse grid ``(gu, gv, samples (n_u, n_v, 3))`` over the box, and per parameter
+    whether the surface meets itself across the box (its first and last grid lines within
+    ``reach``), (2,) bool.
 
     The grid is 8 even lines per control point (at most 33) per direction plus the knots inside the box
     (:func:`scanplan.geometry.projection._start_lines`).
@@ -75,8 +76,8 @@ def _coarse_grid(surface: NurbsSurface, lo: np.ndarray, hi: np.ndarray, reach: f
     samples = surface_grid_derivatives(surface, gu, gv, 0)[:, :, 0, 0]
     if not np.all(np.isfinite(samples)):
         raise GeometryError("closest_points_along_chains: the surface overflows (non-finite sample points)")
-    closed = bool(
-        _norms(samples[0] - samples[-1], 1).max() <= reach or _norms(samples[:, 0] - samples[:, -1], 1).max() <= reach
+    closed = np.array(
+        [_norms(samples[0] - samples[-1], 1).max() <= reach, _norms(samples[:, 0] - samples[:, -1], 1).max() <= reach]
     )
     return gu, gv, samples, closed
 
@@ -101,7 +102,7 @@ def _anchors(m: int, stride: int) -> np.ndarray:
 
 
 def _neighbour_seeds(
-    members: SurfaceSet, work: list, anchor_results: list
+    members: SurfaceSet, work: list, anchor_results: list, periodic: list
 ) -> list[tuple[np.ndarray, np.ndarray]]:
     """Per item of ``work``, the indices of the points between anchors and their start parameters, (r,), (r, 2).
 
@@ -109,7 +110,10 @@ def _neighbour_seeds(
     space) of its two anchors: ``uv_a + (J^T J)^-1 J^T (P - S(uv_a))`` with ``J``
     the tangents there (a Gauss-Newton step taken with the anchor's derivatives),
     clipped to the box.  Its error is of second order in the distance to the
-    anchor, whichever way the chain turns between anchors.
+    anchor, whichever way the chain turns between anchors.  In a parameter in
+    which the surface closes on itself (``periodic``, per item (2,) bool) a start
+    past one side of the box is carried round to the other, so that the chain
+    continues across the seam.
     """
     owner, uv_a, delta, where = [], [], [], []
     for j, ((_, pts, lo, hi, anchors, _), (anchor_uv, anchor_xyz, _)) in enumerate(zip(work, anchor_results)):
@@ -134,8 +138,10 @@ def _neighbour_seeds(
     det = a * c - b * b
     seeds = uv_a + np.stack([c * rhs[:, 0] - b * rhs[:, 1], a * rhs[:, 1] - b * rhs[:, 0]], axis=1) / det[:, None]
     out, start = [], 0
-    for (_, _, lo, hi, _, _), rest in zip(work, where):
-        out.append((rest, np.clip(seeds[start : start + rest.size], lo, hi)))
+    for (_, _, lo, hi, _, _), closed, rest in zip(work, periodic, where):
+        own = seeds[start : start + rest.size]
+        own[:, closed] = lo[closed] + np.mod(own[:, closed] - lo[closed], (hi - lo)[closed])
+        out.append((rest, np.clip(own, lo, hi)))
         start += rest.size
     return out
 
@@ -310,6 +316,7 @@ def closest_points_along_chains(
     tol, max_iter = _solver_options(tol, max_iter, "closest_points_along_chains")
     results: list = [None] * n
     work = []  # (index, points, lo, hi, anchors, coarse grid)
+    periodic = []  # per item of work, (2,) bool: the parameters in which the surface closes on itself
     whole = []  # indices of the closed surfaces: the multi-start search for all their points
     flat = []  # (index, flat parallelogram): the exact minimizers
     for i, (surface, pts_i, box) in enumerate(zip(surfaces, chains, bounds)):
@@ -323,10 +330,11 @@ def closest_points_along_chains(
             flat.append((i, (surface, pts, lo, hi, patch)))
             continue
         gu, gv, samples, closed = _coarse_grid(surface, lo, hi, accept_distance)
-        if closed and not seams_by_continuity:
+        if closed.any() and not seams_by_continuity:
             whole.append(i)
             continue
         work.append((i, pts, lo, hi, _anchors(pts.shape[0], int(stride)), (gu, gv, samples)))
+        periodic.append(closed)
     for (i, _), result in zip(flat, _closest_on_patches([item for _, item in flat])):
         results[i] = result
     if whole:
@@ -344,7 +352,7 @@ def closest_points_along_chains(
     edges, knot_edges = _member_edges(members, [(lo, hi) for _, _, lo, hi, _, _ in work], tol)
     anchor_results = _anchor_batch(members, work, edges, accept_distance, tol, max_iter)
     second, between = [], []
-    for (_, pts, lo, hi, _, _), (rest, seeds) in zip(work, _neighbour_seeds(members, work, anchor_results)):
+    for (_, pts, lo, hi, _, _), (rest, seeds) in zip(work, _neighbour_seeds(members, work, anchor_results, periodic)):
         between.append(rest)
         second.append((pts[rest], lo, hi, seeds, 1))
     rest_results = _newton_batch(members, second, edges, tol, max_iter)
