@@ -80,6 +80,16 @@ class SurfaceSet:
             groups[(p, q)] = (members, layout_u, layout_v, columns, ctrl_start, n_v)
         return groups
 
+    @cached_property
+    def _places(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per member, (n,) int each: the index of its group in :attr:`_groups` and its place in that group."""
+        group_of = np.empty(len(self.surfaces), dtype=np.intp)
+        place = np.empty(len(self.surfaces), dtype=np.intp)
+        for g, group in enumerate(self._groups.values()):
+            group_of[group[0]] = g
+            place[group[0]] = np.arange(group[0].size)
+        return group_of, place
+
     def derivatives(
         self, index: np.ndarray, u: np.ndarray, v: np.ndarray, order: int, total: int | None = None
     ) -> np.ndarray:
@@ -111,12 +121,13 @@ class SurfaceSet:
             raise GeometryError(f"SurfaceSet.derivatives: indices must lie in [0, {len(self.surfaces) - 1}]")
         out = np.empty((u.size, order + 1, order + 1, 3))
         groups = self._groups
-        for (p, q), group in groups.items():
-            members = group[0]
-            rows = np.arange(u.size) if len(groups) == 1 else np.flatnonzero(np.isin(index, members))
+        group_of, place = self._places
+        own_group = group_of[index] if len(groups) > 1 else None
+        for g, ((p, q), group) in enumerate(groups.items()):
+            rows = np.arange(u.size) if own_group is None else np.flatnonzero(own_group == g)
             if rows.size == 0:
                 continue
-            which = np.searchsorted(members, index[rows])
+            which = place[index[rows]]
             for a in range(0, rows.size, _CHUNK):
                 r, w = rows[a : a + _CHUNK], which[a : a + _CHUNK]
                 out[r] = self._group_ders(group, w, u[r], v[r], p, q, order, total)
