@@ -115,21 +115,23 @@ def _neighbour_seeds(
     past one side of the box is carried round to the other, so that the chain
     continues across the seam.
     """
-    owner, uv_a, delta, where = [], [], [], []
-    for j, ((_, pts, lo, hi, anchors, _), (anchor_uv, anchor_xyz, _)) in enumerate(zip(work, anchor_results)):
-        m = pts.shape[0]
-        rest = np.setdiff1d(np.arange(m), anchors, assume_unique=True)
-        after = np.searchsorted(anchors, rest)  # anchors[after - 1] < rest < anchors[after]
-        before = after - 1
-        d_before = _norms(pts[rest] - pts[anchors[before]], 1)
-        d_after = _norms(pts[rest] - pts[anchors[after]], 1)
-        pick = np.where(d_after < d_before, after, before)
-        owner.append(np.full(rest.size, j))
-        uv_a.append(anchor_uv[pick])
-        delta.append(pts[rest] - anchor_xyz[pick])
-        where.append(rest)
-    uv_a, delta = np.concatenate(uv_a), np.concatenate(delta)
-    jac = members.derivatives(np.concatenate(owner), uv_a[:, 0], uv_a[:, 1], 1, total=1)[:, _JAC_K, _JAC_L]
+    sizes = np.array([item[1].shape[0] for item in work])
+    offset = np.cumsum(sizes) - sizes
+    pts = np.concatenate([item[1] for item in work])
+    anchors = np.concatenate([item[4] + o for item, o in zip(work, offset)])  # every chain's first and last point
+    anchor_uv = np.concatenate([uv for uv, _, _ in anchor_results])
+    anchor_xyz = np.concatenate([xyz for _, xyz, _ in anchor_results])
+    between = np.ones(pts.shape[0], dtype=bool)
+    between[anchors] = False
+    rest = np.flatnonzero(between)
+    after = np.searchsorted(anchors, rest)  # anchors[after - 1] < rest < anchors[after], in the same chain
+    before = after - 1
+    d_before = _norms(pts[rest] - pts[anchors[before]], 1)
+    d_after = _norms(pts[rest] - pts[anchors[after]], 1)
+    pick = np.where(d_after < d_before, after, before)
+    owner = np.repeat(np.arange(len(work)), sizes)[rest]
+    uv_a, delta = anchor_uv[pick], pts[rest] - anchor_xyz[pick]
+    jac = members.derivatives(owner, uv_a[:, 0], uv_a[:, 1], 1, total=1)[:, _JAC_K, _JAC_L]
     gauss = np.einsum("mid,mjd->mij", jac, jac)
     rhs = np.einsum("mid,md->mi", jac, delta)
     # a small shift keeps the normal equations solvable where a tangent vanishes (poles)
@@ -137,13 +139,13 @@ def _neighbour_seeds(
     a, b, c = gauss[:, 0, 0] + shift, gauss[:, 0, 1], gauss[:, 1, 1] + shift
     det = a * c - b * b
     seeds = uv_a + np.stack([c * rhs[:, 0] - b * rhs[:, 1], a * rhs[:, 1] - b * rhs[:, 0]], axis=1) / det[:, None]
-    out, start = [], 0
-    for (_, _, lo, hi, _, _), closed, rest in zip(work, periodic, where):
-        own = seeds[start : start + rest.size]
-        own[:, closed] = lo[closed] + np.mod(own[:, closed] - lo[closed], (hi - lo)[closed])
-        out.append((rest, np.clip(own, lo, hi)))
-        start += rest.size
-    return out
+    lo = np.stack([item[2] for item in work])[owner]
+    hi = np.stack([item[3] for item in work])[owner]
+    closed = np.stack(periodic)[owner]
+    width = np.where(closed, hi - lo, 1.0)
+    seeds = np.clip(np.where(closed, lo + np.mod(seeds - lo, width), seeds), lo, hi)
+    cuts = np.cumsum(np.bincount(owner, minlength=len(work)))[:-1]
+    return list(zip(np.split(rest - offset[owner], cuts), np.split(seeds, cuts)))
 
 
 def _anchor_batch(members: SurfaceSet, work: list, edges: list, reach: float, tol: float, max_iter: int) -> list:
