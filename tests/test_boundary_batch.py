@@ -75,21 +75,40 @@ def test_projections_ahead_are_those_of_each_face_alone(name):
 
 
 @pytest.mark.parametrize("name", ["example_45_faces.iges", "hammer.iges"])
-def test_dense_samples_ahead_are_those_of_each_curve_alone(name):
-    from scanplan.cad.curve_agreement import _dense_parameters, _dense_samples
+def test_agreement_of_few_samples_is_that_of_all_samples(name):
+    """Checks of parameter-space curves against model-space ones, in one batch from the spans near
+    the probes, give the verdicts and nearest samples of all the dense samples; also for
+    polylines moved off, reversed, or paired with another check's curves."""
+    from scanplan.cad import curve_agreement as agreement
     from scanplan.cad.curves import decode_curve
 
     iges = read_iges(PARTS / name)
     refs, _ = find_faces(iges)
+    tolerance = 5e-5 * _model_extent(iges)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        faces_module.prepare_boundaries(iges, refs, 5e-5 * _model_extent(iges))
-    ahead = [(k[1], v) for k, v in iges.decoded.items() if k[0] == "dense samples"]
-    assert len(ahead) >= 3
-    for de, model in ahead:
-        curves = decode_curve(iges, de)
-        np.testing.assert_array_equal(model, _dense_samples(curves))
-        t, counts = _dense_parameters(curves)
-        for c, own in zip(curves, np.split(t, np.cumsum(counts)[:-1])):
-            np.testing.assert_array_equal(own, _dense_parameters([c])[0])
-            assert own[0] == c.domain[0] and own[-1] == c.domain[1] and np.all(np.diff(own) > 0)
+        faces_module.prepare_boundaries(iges, refs, tolerance)
+    checks = [k for k in iges.decoded if k[0] == "disagrees"]
+    assert len(checks) >= 10
+    polylines, curves, tols = [], [], []
+    for _, bptr, cptr, surf_de, _ in checks:
+        pieces = faces_module._param_pieces_kept(iges, bptr, faces_module._closed_surface(iges, surf_de), tolerance)
+        model, polyline, tol = faces_module._check_of(iges, pieces, cptr, tolerance)
+        polylines.append(polyline)
+        curves.append(model)
+        tols.append(tol)
+    rng = np.random.default_rng(1)
+    n = len(polylines)
+    polylines += [p[::-1] for p in polylines[:n]] + [p + 3 * t * rng.standard_normal(p.shape) for p, t in zip(polylines[:n], tols)]
+    polylines += polylines[1 : n] + polylines[:1]
+    curves, tols = curves * 4, tols * 4
+    got = agreement._agreements(polylines, curves, tols)
+    dense = [agreement._agrees_dense(p, agreement._dense_samples(c), t, 9) for p, c, t in zip(polylines, curves, tols)]
+    assert got == dense
+    assert 0 < sum(got) < len(got)
+    assert [not v for v in got[:n]] == [iges.decoded[k] for k in checks]
+    several = [c for k in checks[:5] for c in decode_curve(iges, k[2])]  # dense parameters: each curve's own
+    t, counts = agreement._dense_parameters(several)
+    for c, own in zip(several, np.split(t, np.cumsum(counts)[:-1])):
+        np.testing.assert_array_equal(own, agreement._dense_parameters([c])[0])
+        assert own[0] == c.domain[0] and own[-1] == c.domain[1] and np.all(np.diff(own) > 0)

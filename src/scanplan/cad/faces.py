@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from scanplan.cad.curve_agreement import _agrees, _dense_samples_ahead
+from scanplan.cad.curve_agreement import _agreements
 from scanplan.cad.curves import decode_curve
 from scanplan.cad.sections import IgesFile
 from scanplan.cad.surfaces import decode_surface
@@ -210,7 +210,7 @@ def _boundary_calls(iges: IgesFile, refs: list[FaceRef], tolerance: float) -> li
             except ScanplanError:
                 continue
     _param_pieces_ahead(iges, [(q, surfaces[de]) for de, _, _, params in faces if de in surfaces for q in params], tolerance)
-    _dense_samples_ahead(iges, [cptr for de, _, checks, _ in faces if de in surfaces for _, cptr in checks])
+    _disagreements_ahead(iges, [(b, c, surfaces[de]) for de, _, checks, _ in faces if de in surfaces for b, c in checks], tolerance)
     out = []
     for surf_de, calls, checks, _ in faces:
         if checks and surf_de in surfaces:
@@ -490,19 +490,49 @@ def _param_pieces_ahead(iges: IgesFile, requests: list[tuple[int, object]], tole
         memo[key] = tuple(_Piece(p, q) for p, q in own if p.shape[0] >= 2)
 
 
+def _check_of(iges: IgesFile, pieces: list[_Piece], cptr: int, tolerance: float) -> tuple[list[NurbsCurve], np.ndarray, float]:
+    """What :func:`_disagrees` compares: the model-space curves, the parameter-space pieces
+    joined into one polyline, and the distance allowed between them."""
+    joined = _chain(list(pieces), 10 * tolerance) if len(pieces) > 1 else pieces[0]
+    return decode_curve(iges, cptr), joined.xyz, max(50 * tolerance, 1e-6 * _scale(joined.xyz))
+
+
 def _disagrees(iges: IgesFile, pieces: list[_Piece], bptr: int, cptr: int, sdef, tolerance: float) -> bool:
     """Whether a 142's parameter-space pieces stray from its model-space curve
     (:func:`scanplan.cad.curve_agreement._agrees`), once per file."""
     key = ("disagrees", bptr, cptr, sdef.de, tolerance)
     verdict = iges.decoded.get(key)
     if verdict is None:
-        model = decode_curve(iges, cptr)
-        joined = _chain(list(pieces), 10 * tolerance) if len(pieces) > 1 else pieces[0]
-        samples = iges.decoded.get(("dense samples", cptr))
-        verdict = iges.decoded[key] = bool(model) and not _agrees(
-            joined.xyz, model, max(50 * tolerance, 1e-6 * _scale(joined.xyz)), model=samples
-        )
+        model, polyline, tol = _check_of(iges, pieces, cptr, tolerance)
+        verdict = iges.decoded[key] = bool(model) and not _agreements([polyline], [model], [tol])[0]
     return verdict
+
+
+def _disagreements_ahead(iges: IgesFile, checks: list[tuple[int, int, object]], tolerance: float) -> None:
+    """:func:`_disagrees` of several ``(BPTR, CPTR, surface definition)`` checks, all compared in
+    one batch (:func:`scanplan.cad.curve_agreement._agreements`) and kept in the file's memo;
+    checks whose entities cannot be read are left to their faces."""
+    memo = iges.decoded
+    todo = {}
+    for bptr, cptr, sdef in checks:
+        key = ("disagrees", bptr, cptr, sdef.de, tolerance)
+        if key in memo or key in todo:
+            continue
+        try:
+            pieces = _param_pieces_kept(iges, bptr, sdef, tolerance)
+            if pieces:
+                todo[key] = _check_of(iges, pieces, cptr, tolerance)
+        except (IndexError, KeyError, TypeError, ScanplanError):
+            continue
+    compared = [(key, check) for key, check in todo.items() if check[0]]
+    for key, (model, _, _) in todo.items():
+        if not model:
+            memo[key] = False  # no model-space curve to stray from
+    if compared:
+        polylines = [polyline for _, (_, polyline, _) in compared]
+        agrees = _agreements(polylines, [model for _, (model, _, _) in compared], [tol for _, (_, _, tol) in compared])
+        for (key, _), agreed in zip(compared, agrees):
+            memo[key] = not agreed
 
 
 def _curve_on_surface_pieces(iges: IgesFile, de: int, sdef, tolerance: float, prefer_parametric: bool) -> list[_Piece]:
