@@ -32,7 +32,7 @@ from scanplan.cad.parametrization import join_curves
 from scanplan.cad.sections import DirectoryEntry, GlobalSection, IgesFile, IgesWarning, read_iges
 from scanplan.cad.transforms import apply_to_vectors, apply_transform, entity_transform
 from scanplan.errors import IgesError, ScanplanError
-from scanplan.geometry.nurbs import NurbsCurve, curve_points
+from scanplan.geometry.nurbs import curve_points
 from scanplan.geometry.projection import closest_point_on_curve
 
 DATA = "/work/shared/data/iges"

@@ -393,15 +393,14 @@ _SEQUENCE_POWERS = 10 ** np.arange(6, -1, -1)   # columns 74-80 as decimal digit
 def _well_formed_sections(data: bytes) -> tuple[dict[str, list[str]], dict[str, int]] | None:
     """The records of a file whose every line is well formed, or None for the line-by-line path.
 
-    Well formed: ASCII without control characters, every record of 80 columns ended by
-    the same line end (LF or CR LF; the last record may lack it, empty lines may follow
-    it), the section letters
-    in the order S, G, D, P and one T at the end, and each section's sequence numbers
-    1, 2, ... right-aligned (blank or zero padded).  With records at a fixed stride the
-    checks run on whole columns at once.  Anything else goes line by line
-    (:func:`_sections_line_by_line`), which accepts all of these files as well and
-    reports the first fault of the others (the compressed and binary forms among them:
-    neither has a section letter in column 73 of its first line, or a NUL there).
+    Well formed: ASCII without control characters, every record of 80 columns ended
+    by the same line end (LF or CR LF; the last record may lack it, empty lines may
+    follow it), the section letters in the order S, G, D, P and one T at the end, and
+    each section's sequence numbers 1, 2, ... right-aligned (blank or zero padded).
+    With records at a fixed stride the checks run on whole columns at once.  Anything
+    else goes line by line (:func:`_sections_line_by_line`), which accepts these files
+    too and reports the first fault of the others (the compressed and binary forms
+    among them: neither passes these checks).
     """
     eol = b"\r\n" if data[_COLUMNS:_COLUMNS + 2] == b"\r\n" else b"\n"
     data = data.rstrip(b"\r\n") + eol   # empty lines after the last record are ignored
