@@ -471,8 +471,10 @@ def _param_pieces_ahead(iges: IgesFile, requests: list[tuple[int, object]], tole
     if not flat or len({c.dim for c in flat}) > 1:
         return
     batch = CurveSet(tuple(flat))
-    surfaces = SurfaceSet(tuple(sdef.surface for _, _, sdef in todo))
-    face_of = np.repeat(np.arange(len(todo)), [len(curves) for _, curves, _ in todo])
+    members = {id(sdef.surface): sdef.surface for _, _, sdef in todo}  # each surface once
+    place = {key: i for i, key in enumerate(members)}
+    surfaces = SurfaceSet(tuple(members.values()))
+    face_of = np.repeat([place[id(sdef.surface)] for _, _, sdef in todo], [len(curves) for _, curves, _ in todo])
 
     def to_model(t, owner):
         uv = _by_curve(batch, t, owner, 2)

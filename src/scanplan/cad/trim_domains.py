@@ -344,46 +344,47 @@ class _ClosedNurbs:
         return getattr(self._sdef, name)
 
 
-def _edge_samples(sdef) -> list[tuple[int, np.ndarray, np.ndarray]]:
-    """Where :func:`_closed_periods` compares opposite edges: per direction that is not
-    an analytic angle and is bounded both ways, ``(axis, first, last)`` with 9 parameter
-    pairs ``(9, 2)`` along the first and along the last edge across it."""
+_EDGE_FRACTIONS = np.linspace(0.0, 1.0, 9)  # where _closed_periods compares opposite edges
+
+
+def _edge_samples(sdef) -> tuple[list[int], np.ndarray]:
+    """Where :func:`_closed_periods` compares opposite edges: the directions that are not
+    analytic angles and are bounded both ways (the other direction too), and for each
+    9 parameter pairs along its first edge then 9 along its last, stacked (18 k, 2)."""
     b = sdef.bounds
-    s = np.linspace(0.0, 1.0, 9)
-    samples = []
+    axes, blocks = [], []
     for axis, period in ((0, sdef.period_u), (1, sdef.period_v)):
         lo, hi = b[2 * axis], b[2 * axis + 1]
+        other_lo, other_hi = b[2 * (1 - axis)], b[2 * (1 - axis) + 1]
         if period or not (np.isfinite(lo) and np.isfinite(hi) and hi > lo):
             continue
-        other_lo, other_hi = b[2 * (1 - axis)], b[2 * (1 - axis) + 1]
         if not (np.isfinite(other_lo) and np.isfinite(other_hi)):
             continue
-        o = other_lo + s * (other_hi - other_lo)
-        first = np.stack([np.full(9, lo), o], 1)
-        last = np.stack([np.full(9, hi), o], 1)
-        if axis == 1:
-            first, last = first[:, ::-1], last[:, ::-1]
-        samples.append((axis, first, last))
-    return samples
+        block = np.empty((18, 2))
+        block[:9, axis], block[9:, axis] = lo, hi
+        block[:9, 1 - axis] = block[9:, 1 - axis] = other_lo + _EDGE_FRACTIONS * (other_hi - other_lo)
+        axes.append(axis)
+        blocks.append(block)
+    return axes, np.vstack(blocks) if blocks else np.empty((0, 2))
 
 
-def _closed_periods(sdef, mapped: np.ndarray | None = None) -> object:
+def _closed_periods(sdef, mapped: np.ndarray | None = None, edges: tuple | None = None) -> object:
     """Wrap a surface definition whose opposite edges coincide in a direction that is
     not an analytic angle (a closed B-spline, a surface of revolution of a closed
     curve): loops are then unwrapped across that seam too (:class:`_ClosedNurbs`).
 
-    ``mapped`` are the model-space points of :func:`_edge_samples` stacked in order
-    (each direction's first edge then its last) where the caller evaluated them.
+    ``edges`` is :func:`_edge_samples` and ``mapped`` the model-space points of its
+    parameters where the caller has them.
     """
-    samples = _edge_samples(sdef)
-    if not samples:
+    axes, uv = edges if edges is not None else _edge_samples(sdef)
+    if not axes:
         return sdef
     if mapped is None:  # all edges' samples in one evaluation (the surface maps every point on its own)
-        mapped = sdef.points(np.vstack([np.vstack([a, c]) for _, a, c in samples]))
-    mapped = mapped.reshape(len(samples), 2, 9, 3)
+        mapped = sdef.points(uv)
+    mapped = mapped.reshape(len(axes), 2, 9, 3)
     scale = _scale(mapped.reshape(-1, 3))
     closed = [False, False]
-    for (axis, _, _), (pf, pl) in zip(samples, mapped):
+    for axis, (pf, pl) in zip(axes, mapped):
         closed[axis] = bool(np.linalg.norm(pf - pl, axis=1).max() <= 1e-7 * scale)
     if not any(closed):
         return sdef
@@ -403,16 +404,14 @@ def _closed_periods_many(sdefs: list) -> list:
     from scanplan.cad.surface_defs import BSplineSurfaceDef
     from scanplan.geometry.surface_sets import SurfaceSet
 
-    batch = []  # (index, stacked edge parameters) of the B-spline definitions with edges to compare
-    for i, sdef in enumerate(sdefs):
-        samples = _edge_samples(sdef) if type(sdef) is BSplineSurfaceDef else []
-        if samples:
-            batch.append((i, np.vstack([np.vstack([a, c]) for _, a, c in samples])))
+    edges = [_edge_samples(sdef) for sdef in sdefs]
+    batch = [i for i, sdef in enumerate(sdefs) if type(sdef) is BSplineSurfaceDef and edges[i][0]]
     mapped: dict[int, np.ndarray] = {}
     if batch:
-        uv = np.vstack([pairs for _, pairs in batch])
-        owner = np.repeat(np.arange(len(batch)), [pairs.shape[0] for _, pairs in batch])
-        points = SurfaceSet(tuple(sdefs[i].surface for i, _ in batch)).derivatives(owner, uv[:, 0], uv[:, 1], 0)[:, 0, 0]
-        cuts = np.cumsum([pairs.shape[0] for _, pairs in batch])[:-1]
-        mapped = {i: pts for (i, _), pts in zip(batch, np.split(points, cuts))}
-    return [_closed_periods(sdef, mapped.get(i)) for i, sdef in enumerate(sdefs)]
+        uv = np.vstack([edges[i][1] for i in batch])
+        sizes = [edges[i][1].shape[0] for i in batch]
+        points = SurfaceSet(tuple(sdefs[i].surface for i in batch)).derivatives(
+            np.repeat(np.arange(len(batch)), sizes), uv[:, 0], uv[:, 1], 0
+        )[:, 0, 0]
+        mapped = dict(zip(batch, np.split(points, np.cumsum(sizes)[:-1])))
+    return [_closed_periods(sdef, mapped.get(i), edges[i]) for i, sdef in enumerate(sdefs)]
