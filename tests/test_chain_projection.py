@@ -134,3 +134,16 @@ def test_chains_across_smooth_knots_and_a_crease_find_their_own_parameters():
     for uv_true, (uv, _, dist) in zip(uvs, got):
         np.testing.assert_allclose(uv, uv_true, atol=1e-9)
         assert dist.max() <= 1e-9
+
+
+def test_a_chain_across_the_seam_continues_on_the_other_side():
+    s = cylinder_patch(np.zeros(3), np.array([0, 0, 1.0]), np.array([1.0, 0, 0]), 10.0, (0.0, 2 * np.pi), (0.0, 30.0))
+    u0, u1, v0, v1 = s.domain
+    t = np.linspace(0.0, 1.0, 161)
+    u = np.mod(u1 - 0.3 * (u1 - u0) + 0.6 * (u1 - u0) * t - u0, u1 - u0) + u0  # once round the seam
+    uv_true = np.column_stack([u, v0 + 0.2 * (v1 - v0) + 0.5 * (v1 - v0) * t])
+    xyz = surface_points(s, uv_true[:, 0], uv_true[:, 1])
+    (uv, _, dist), = closest_points_along_chains([s], [xyz], accept_distance=1e-6)
+    off = np.abs(uv_true[:, 0] - u0) > 1e-6  # the seam point itself may take either side
+    np.testing.assert_allclose(uv[off], uv_true[off], atol=1e-9)
+    assert dist.max() <= 1e-9

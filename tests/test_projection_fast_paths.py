@@ -117,7 +117,7 @@ def test_closest_points_on_surfaces_equal_separate_calls(creased):
     from scanplan.geometry.projection import closest_points_on_surfaces
 
     rng = np.random.default_rng(90 + creased)
-    surfaces = _surfaces(rng, creased) + [parallelogram(rng)]
+    surfaces = _surfaces(rng, creased) + [parallelogram(rng) for _ in range(3)]
     points, boxes = [], []
     for i, s in enumerate(surfaces):
         u0, u1, v0, v1 = s.domain
@@ -130,3 +130,18 @@ def test_closest_points_on_surfaces_equal_separate_calls(creased):
         for a, b in zip(got, alone):
             np.testing.assert_array_equal(a, b)
         assert np.all(got[2] <= brute_force(s, pts, box or s.domain, 151) + 1e-9)
+
+
+def test_points_on_a_surface_come_out_the_same_from_any_start():
+    """A coincident point takes its last Newton step: the foot to second order, wherever the iteration began."""
+    rng = np.random.default_rng(61)
+    for s in _surfaces(rng, creased=False):
+        u0, u1, v0, v1 = s.domain
+        uv = np.c_[rng.uniform(u0, u1, 200), rng.uniform(v0, v1, 200)]
+        pts = surface_points(s, uv[:, 0], uv[:, 1])
+        near = np.clip(uv + rng.normal(scale=0.02, size=uv.shape) * [u1 - u0, v1 - v0], [u0, v0], [u1, v1])
+        far = np.clip(uv + rng.normal(scale=0.1, size=uv.shape) * [u1 - u0, v1 - v0], [u0, v0], [u1, v1])
+        (uv_near, _, d_near), (uv_far, _, d_far) = (closest_point_on_surface(s, pts, x) for x in (near, far))
+        both = (d_near <= 1e-12) & (d_far <= 1e-12)  # the same foot found from both starts
+        assert both.mean() > 0.9
+        np.testing.assert_allclose(uv_near[both], uv_far[both], rtol=0, atol=1e-13 * max(u1 - u0, v1 - v0))
