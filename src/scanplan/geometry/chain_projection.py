@@ -47,7 +47,6 @@ from scanplan.geometry.projection import (
     _box,
     _c0_edges,
     _closest_on_patches,
-    _finish,
     _net_size,
     _newton_terms,
     _norms,
@@ -148,7 +147,7 @@ def _neighbour_seeds(
     return list(zip(np.split(rest - offset[owner], cuts), np.split(seeds, cuts)))
 
 
-def _anchor_batch(members: SurfaceSet, work: list, edges: list, reach: float, tol: float, max_iter: int) -> list:
+def _anchor_batch(members: SurfaceSet, work: list, edges: list, sizes: np.ndarray, reach: float, tol: float, max_iter: int) -> list:
     """Per item of ``work``, ``(uv, xyz, dist)`` of its anchors, each from its coarse-grid samples.
 
     An anchor starts from its nearest sample; where that result lies farther than
@@ -159,7 +158,7 @@ def _anchor_batch(members: SurfaceSet, work: list, edges: list, reach: float, to
     first = _newton_batch(
         members,
         [(pts[anchors], lo, hi, s.reshape(-1, k, 2)[:, 0], 1) for (_, pts, lo, hi, anchors, _), (s, k) in zip(work, seeds)],
-        edges, tol, max_iter,
+        edges, sizes, tol, max_iter,
     )
     astray = [np.flatnonzero(~(dist <= reach)) if k > 1 else np.empty(0, dtype=int) for (_, _, dist), (_, k) in zip(first, seeds)]
     if not any(a.size for a in astray):
@@ -170,7 +169,7 @@ def _anchor_batch(members: SurfaceSet, work: list, edges: list, reach: float, to
             (pts[anchors[a]], lo, hi, s.reshape(-1, k, 2)[a, 1:].reshape(-1, 2), k - 1)
             for (_, pts, lo, hi, anchors, _), (s, k), a in zip(work, seeds, astray)
         ],
-        edges, tol, max_iter,
+        edges, sizes, tol, max_iter,
     )
     for (uv, xyz, dist), a, (uv_m, xyz_m, dist_m) in zip(first, astray, more):
         better = dist_m < dist[a]
@@ -235,35 +234,37 @@ def _member_edges(members: SurfaceSet, boxes: list, tol: float) -> tuple[list, l
     return creases, knots
 
 
-def _newton_batch(members, items, edges, tol, max_iter):
+def _newton_batch(members, items, edges, sizes, tol, max_iter):
     """Gauss-Newton iteration of several surfaces' points from given seeds, in one batch.
 
     ``members`` is a :class:`~scanplan.geometry.surface_sets.SurfaceSet`, ``edges``
-    per parameter the members' cell edges (:func:`_member_edges`); ``items`` holds
-    per member ``(points (m, 3), lo, hi, seeds (m k, 2), k)``;
-    returns per item ``(uv (m, 2), xyz (m, 3), dist (m,))``, the best of each point's ``k`` starts.
+    per parameter the members' cell edges (:func:`_member_edges`) and ``sizes`` (n,)
+    their control nets' sizes (:func:`~scanplan.geometry.projection._net_size`);
+    ``items`` holds per member ``(points (m, 3), lo, hi, seeds (m k, 2), k)``;
+    returns per item ``(uv (m, 2), xyz (m, 3), dist (m,))``, the best of each point's
+    ``k`` starts (the first of equally near ones).
     """
     if sum(pts.shape[0] for pts, _, _, _, _ in items) == 0:
         return [(np.empty((0, 2)), np.empty((0, 3)), np.empty(0)) for _ in items]
-    surfaces = members.surfaces
-    counts = np.array([pts.shape[0] * k for pts, _, _, _, k in items])
+    m = np.array([pts.shape[0] for pts, _, _, _, _ in items])
+    k = np.array([k for _, _, _, _, k in items])
+    counts = m * k
     owner = np.repeat(np.arange(len(items)), counts)
     rep = np.concatenate([np.repeat(pts, k, axis=0) for pts, _, _, _, k in items])
     seeds = np.concatenate([s.reshape(-1, 2) for _, _, _, s, _ in items])
-    size = np.repeat(np.array([_net_size(s) for s in surfaces]), counts)
 
     def evaluate(uv: np.ndarray, order: int, rows: np.ndarray):
         return _newton_terms(members.derivatives(owner[rows], uv[:, 0], uv[:, 1], order, total=order), order)
 
     # Gauss-Newton: a result is kept only within accept_distance of the surface, where it
     # converges as Newton does (a zero residual), and it needs no second derivatives
-    uv = _project_cells(evaluate, rep, seeds, edges, tol, max_iter, size, owner, order=1)
+    uv = _project_cells(evaluate, rep, seeds, edges, tol, max_iter, sizes[owner], owner, order=1)
     values = members.derivatives(owner, uv[:, 0], uv[:, 1], 0)[:, 0, 0]
-    cuts = np.cumsum(counts)[:-1]
-    out = []
-    for (pts, _, _, _, k), val_i, rep_i, uv_i in zip(items, np.split(values, cuts), np.split(rep, cuts), np.split(uv, cuts)):
-        out.append(_finish(val_i, rep_i, uv_i, pts.shape[0], k))
-    return out
+    dist = _norms(values - rep, 1)
+    query = np.repeat(np.arange(m.sum()), np.repeat(k, m))  # the point each start belongs to
+    best = np.lexsort((dist, query))[np.cumsum(np.repeat(k, m)) - np.repeat(k, m)]
+    cuts = np.cumsum(m)[:-1]
+    return list(zip(np.split(uv[best], cuts), np.split(values[best], cuts), np.split(dist[best], cuts)))
 
 
 def closest_points_along_chains(
@@ -352,12 +353,13 @@ def closest_points_along_chains(
         return results
     members = SurfaceSet(tuple(surfaces[w[0]] for w in work))
     edges, knot_edges = _member_edges(members, [(lo, hi) for _, _, lo, hi, _, _ in work], tol)
-    anchor_results = _anchor_batch(members, work, edges, accept_distance, tol, max_iter)
+    sizes = np.array([_net_size(s) for s in members.surfaces])
+    anchor_results = _anchor_batch(members, work, edges, sizes, accept_distance, tol, max_iter)
     second, between = [], []
     for (_, pts, lo, hi, _, _), (rest, seeds) in zip(work, _neighbour_seeds(members, work, anchor_results, periodic)):
         between.append(rest)
         second.append((pts[rest], lo, hi, seeds, 1))
-    rest_results = _newton_batch(members, second, edges, tol, max_iter)
+    rest_results = _newton_batch(members, second, edges, sizes, tol, max_iter)
     redo = []
     assembled = []
     for (i, pts, _, _, anchors, _), (a_uv, a_xyz, a_dist), rest, (r_uv, r_xyz, r_dist) in zip(
@@ -386,7 +388,7 @@ def closest_points_along_chains(
     retry = _newton_batch(
         members,
         [(p, lo, hi, *(_coarse_seeds(*grid, p) if p.shape[0] else none)) for (_, p, _), (_, _, lo, hi, _, grid) in zip(redo, work)],
-        edges, tol, max_iter,
+        edges, sizes, tol, max_iter,
     )
     retry_seam = _on_seams(members, [(lo, hi) for _, _, lo, hi, _, _ in work], retry, accept_distance)
     kept = []
