@@ -22,7 +22,6 @@ from geomdl import NURBS
 from scanplan.cad.curves import (
     CURVE_TYPES,
     CurveNotSupported,
-    curve_control_points,
     decode_curve,
     decode_direction,
     decode_iges_curve,
@@ -31,7 +30,7 @@ from scanplan.cad.curves import (
 from scanplan.cad.parametrization import join_curves
 from scanplan.cad.sections import DirectoryEntry, GlobalSection, IgesFile, IgesWarning, read_iges
 from scanplan.cad.transforms import apply_to_vectors, apply_transform, entity_transform
-from scanplan.errors import IgesError, ScanplanError
+from scanplan.errors import IgesError
 from scanplan.geometry.nurbs import curve_points
 from scanplan.geometry.projection import closest_point_on_curve
 
@@ -105,59 +104,6 @@ def test_every_curve_in_the_real_files_decodes(path):
         assert all(c.dim == dim for c in curves)
         assert all(np.all(np.isfinite(c.control_points)) for c in curves)
     assert failures == Counter(), f"decoded {dict(decoded)}, failed {dict(failures)}"
-
-
-def _points_or_failure(get, iges: IgesFile, de: int):
-    try:
-        return get(iges, de)
-    except ScanplanError:
-        return "fails"
-
-
-def _same_points(a, b) -> bool:
-    if isinstance(a, str) or isinstance(b, str):
-        return a == b
-    return len(a) == len(b) and all(np.array_equal(x, y) for x, y in zip(a, b))
-
-
-def _decoded_points(iges: IgesFile, de: int) -> list:
-    return [c.control_points for c in decode_curve(iges, de)]
-
-
-@pytest.mark.parametrize("path", FILES, ids=os.path.basename)
-def test_control_points_read_from_parameters_are_the_decoded_ones(path):
-    """curve_control_points gives decode_curve's control points bit for bit (and fails where it fails)."""
-    iges = _read(path)
-    for de, entry in iges.entries.items():
-        if entry.entity_type in (100, 110, 126):
-            read = _points_or_failure(curve_control_points, iges, de)
-            assert _same_points(read, _points_or_failure(_decoded_points, iges, de)), f"DE {de}"
-
-
-def test_control_points_of_odd_lines_and_arcs_are_the_decoded_ones():
-    params, _ = _rotation(np.array([1.0, 2.0, 3.0]), 0.7, np.array([5.0, -1.0, 2.0]))
-    huge = (1e308, 0.0, 0.0, 0.0, 0.0, 1e308, 0.0, 0.0, 0.0, 0.0, 1e308, 0.0)
-    iges = make_iges({
-        1: (110, (0.0, 0.0, 0.0, 1.0, 2.0, 3.0)),
-        3: (110, (0.0, 0.0, 0.0, 1.0, 2.0, 3.0), 0, 21),           # moved by DE 21
-        5: (110, (1.0, 1.0, 1.0, 1.0, 1.0, 1.0)),                  # coincident ends
-        7: (110, (0.0, 0.0, 0.0, 1.0, 2.0), 0),                    # a parameter short
-        9: (110, (0.0, 0.0, 0.0, 1.0, 2.0, 3.0), 3),               # no such form
-        11: (100, (2.0, 1.0, 1.0, 3.0, 1.0, 1.0, 3.0), 0, 21),
-        13: (100, (0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0)),            # zero radius
-        15: (100, (0.0, 1e300, 0.0, -1e300, 0.0, 1e300, 1.0), 0, 23),
-        17: (110, (1e300, 0.0, 0.0, -1e300, 0.0, 0.0), 0, 23),     # beyond the floats once moved
-        19: (110, (0.0, 0.0, 0.0, 1.0, 2.0, 3.0), 0, 25),          # a transform pointer to nothing
-        21: (124, params),
-        23: (124, huge),
-    })
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        for de in (1, 3, 5, 7, 9, 11, 13, 15, 17, 19):
-            read = _points_or_failure(curve_control_points, iges, de)
-            assert _same_points(read, _points_or_failure(_decoded_points, iges, de)), f"DE {de}"
-        assert _points_or_failure(curve_control_points, iges, 17) == "fails"
-    np.testing.assert_array_equal(curve_control_points(iges, 1)[0], [[0.0, 0.0, 0.0], [1.0, 2.0, 3.0]])
 
 
 @pytest.mark.parametrize("path", [f for f in FILES if "bracket" in f or "impeller" in f or "model1" in f], ids=os.path.basename)

@@ -56,7 +56,6 @@ __all__ = [
     "EntityParameters",
     "decode_curve",
     "decode_iges_curve",
-    "curve_control_points",
     "decode_point",
     "decode_direction",
     "clamp_range",
@@ -263,49 +262,6 @@ def decode_iges_curve(iges: IgesFile, de: int) -> IgesCurve:
     return _decode(iges, de, ())
 
 
-def curve_control_points(iges: IgesFile, de: int) -> list[np.ndarray]:
-    """The model-space control points of the pieces :func:`decode_curve` gives.
-
-    Lines of form 0 (110) and circular arcs (100) are read from their parameters
-    and transform the way their decoders read them, without the curve objects (nor
-    a place in :attr:`IgesFile.decoded`); other curves are decoded.
-
-    Parameters
-    ----------
-    iges : IgesFile
-    de : int
-        DE number of a curve entity.
-
-    Returns
-    -------
-    list of (n_i, 3) float
-        Per piece, file units.
-
-    Raises
-    ------
-    ScanplanError
-        Where :func:`decode_curve` raises (for a line or an arc possibly as the
-        GeometryError that the decoder turns into an IgesError).
-    """
-    entry = iges.entries.get(de)
-    kind = entry.entity_type if entry is not None else None
-    if kind == 110 and entry.form == 0:
-        points = _segment_ends(iges, de)
-    elif kind == 100:
-        points = _arc_curve(*_arc_definition(iges, de)).control_points
-    else:
-        return [c.control_points for c in decode_curve(iges, de)]
-    if not entry.transform:
-        return [points]
-    matrix = entity_transform(iges, de)
-    if np.array_equal(matrix, _IDENTITY):
-        return [points]
-    moved = apply_transform(matrix, points)
-    if not np.isfinite(moved).all():  # where _transformed's NurbsCurve would refuse them
-        raise GeometryError(f"{iges.path}: entity DE {de} leaves the finite range under its transform")
-    return [moved]
-
-
 def decode_point(iges: IgesFile, de: int) -> np.ndarray:
     """The model-space position of a Point Entity (Type 116).
 
@@ -445,26 +401,6 @@ def _decode_arc(iges: IgesFile, de: int, stack: tuple[int, ...]) -> IgesCurve:
     ``(X1 + R cos t, Y1 + R sin t, ZT)`` for ``t`` from the start angle to the end
     angle.
     """
-    center, radius, a0, sweep = _arc_definition(iges, de)
-    curve = _arc_curve(center, radius, a0, sweep)
-
-    def to_nurbs(t: np.ndarray) -> np.ndarray:
-        # angles inside [a0, a0 + sweep] (start angle in [0, 2 pi) as the IGES
-        # convention has it) are taken as they are; others by whole turns
-        rel = np.asarray(t, dtype=float) - a0
-        slack = 1e-9 * sweep
-        outside = (rel < -slack) | (rel > sweep + slack)
-        rel = np.where(outside, np.mod(rel, 2.0 * np.pi), rel)
-        return conversion.angle_to_nurbs_parameter(a0 + np.clip(rel, 0.0, sweep), a0, a0 + sweep)
-
-    return IgesCurve(de, 100, (curve,), np.array([a0, a0 + sweep]), (to_nurbs,))
-
-
-def _arc_definition(iges: IgesFile, de: int) -> tuple[np.ndarray, float, float, float]:
-    """Centre (3,), radius, start angle in ``[0, 2 pi)`` and sweep in ``(0, 2 pi]`` of a Circular Arc (100).
-
-    See :func:`_decode_arc` for the parameters; IgesError for a malformed arc.
-    """
     p = EntityParameters(iges, de)
     zt = p.real(0, "ZT", 0.0)
     x1, y1, x2, y2, x3, y3 = p.reals(1, 6, "X1 Y1 X2 Y2 X3 Y3")
@@ -479,13 +415,20 @@ def _arc_definition(iges: IgesFile, de: int) -> tuple[np.ndarray, float, float, 
         sweep = (a1 - a0) % (2.0 * np.pi)
         if sweep <= _CLOSED_RTOL:
             sweep = 2.0 * np.pi
-    return np.array([x1, y1, zt]), radius, a0, sweep
-
-
-def _arc_curve(center: np.ndarray, radius: float, a0: float, sweep: float) -> NurbsCurve:
-    """The arc of :func:`_arc_definition` as a NURBS (A7.1) in its definition space."""
+    center = np.array([x1, y1, zt])
     x_axis, y_axis = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
-    return conversion.circular_arc(center, x_axis, y_axis, radius, a0, a0 + sweep)
+    curve = conversion.circular_arc(center, x_axis, y_axis, radius, a0, a0 + sweep)
+
+    def to_nurbs(t: np.ndarray) -> np.ndarray:
+        # angles inside [a0, a0 + sweep] (start angle in [0, 2 pi) as the IGES
+        # convention has it) are taken as they are; others by whole turns
+        rel = np.asarray(t, dtype=float) - a0
+        slack = 1e-9 * sweep
+        outside = (rel < -slack) | (rel > sweep + slack)
+        rel = np.where(outside, np.mod(rel, 2.0 * np.pi), rel)
+        return conversion.angle_to_nurbs_parameter(a0 + np.clip(rel, 0.0, sweep), a0, a0 + sweep)
+
+    return IgesCurve(de, 100, (curve,), np.array([a0, a0 + sweep]), (to_nurbs,))
 
 
 def _decode_composite(iges: IgesFile, de: int, stack: tuple[int, ...]) -> IgesCurve:
@@ -582,30 +525,20 @@ def _decode_line(iges: IgesFile, de: int, stack: tuple[int, ...]) -> IgesCurve:
     (line through both) are unbounded: skipped with a warning (no pieces).
     """
     entry = iges.entries[de]
-    if entry.form == 0:
-        # conversion.line_segment without its checks: two finite, distinct 3-vectors
-        curve = NurbsCurve(1, _LINE_KNOTS, _segment_ends(iges, de), np.ones(2))
-        return IgesCurve(de, 110, (curve,), np.array([0.0, 1.0]), (_affine_map(0.0, 1.0, 0.0, 1.0),))
-    _line_ends(iges, de)  # malformed parameters are reported whatever the form
+    p = EntityParameters(iges, de)
+    p1, p2 = p.reals(0, 3, "X1 Y1 Z1"), p.reals(3, 3, "X2 Y2 Z2")
     if entry.form in (1, 2):
         kind = "semi-bounded" if entry.form == 1 else "unbounded"
         warnings.warn(f"{iges.path}: line DE {de} is {kind} (form {entry.form}); skipped", IgesWarning, stacklevel=4)
         return IgesCurve(de, 110, ())
-    raise _not_supported(iges, de, f"line form {entry.form} (expected 0, 1 or 2)")
-
-
-def _line_ends(iges: IgesFile, de: int) -> np.ndarray:
-    """(2, 3) the points X1 Y1 Z1 and X2 Y2 Z2 of a Line Entity (110)."""
-    p = EntityParameters(iges, de)
-    return np.stack([p.reals(0, 3, "X1 Y1 Z1"), p.reals(3, 3, "X2 Y2 Z2")])
-
-
-def _segment_ends(iges: IgesFile, de: int) -> np.ndarray:
-    """:func:`_line_ends` of a line of form 0 (a segment); IgesError when they coincide."""
-    ends = _line_ends(iges, de)
-    if (ends[0] == ends[1]).all():
+    if entry.form != 0:
+        raise _not_supported(iges, de, f"line form {entry.form} (expected 0, 1 or 2)")
+    if (p1 == p2).all():
         raise iges.error("line has coincident end points", entity=de)
-    return ends
+    # conversion.line_segment without its checks: reals() gave two finite 3-vectors
+    curve = NurbsCurve(1, _LINE_KNOTS, np.stack([p1, p2]), np.ones(2))
+    s0, s1 = 0.0, 1.0
+    return IgesCurve(de, 110, (curve,), np.array([0.0, 1.0]), (_affine_map(0.0, 1.0, s0, s1),))
 
 
 def _decode_parametric_spline(iges: IgesFile, de: int, stack: tuple[int, ...]) -> IgesCurve:

@@ -307,17 +307,18 @@ def _model_extent(iges) -> float:
 
     The diagonal of the box around the control points of every model-space line,
     arc and B-spline curve (110, 100, 126 not marked 2D parametric) that decodes;
-    1.0 when there is none.  B-spline curves are decoded through the file's memo
-    (the faces that use them find them decoded); lines and arcs, which are often
-    left to the faces' parameter-space curves, are only read.
+    1.0 when there is none.  The curves are decoded through the file's memo, so the
+    faces that use them later find them decoded (most do, the lines and arcs through
+    the composite curves of the faces' model-space boundaries: reading those from
+    their parameters alone would decode them twice).
     """
-    from scanplan.cad.curves import curve_control_points
+    from scanplan.cad.curves import decode_curve
 
     points = []
     for de, entry in iges.entries.items():
         if entry.entity_type in (126, 110, 100) and entry.entity_use != 5:
             try:
-                points.extend(curve_control_points(iges, de))
+                points.extend(c.control_points for c in decode_curve(iges, de))
             except ScanplanError:
                 continue
     if not points:
