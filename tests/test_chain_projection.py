@@ -106,17 +106,17 @@ def test_the_knots_of_rational_circles_are_smooth_and_a_kink_is_not():
     ):
         inner = _c0_edges(knots, degree, knots[0], knots[-1])[1:-1]
         assert inner.size >= 3  # the double knots between the circles' arcs
-        np.testing.assert_array_equal(_smooth_knots(knots, degree, pw, 1e-10), inner)
+        assert _smooth_knots(knots, degree, pw, inner, 1e-10).all()
     # a folded sheet: degree 1 across the fold, which bends by 10 degrees
     bend = np.deg2rad(10.0)
     rows = np.array([[-50.0, 0.0, 0.0], [0.0, 0.0, 0.0], [50.0 * np.cos(bend), 0.0, 50.0 * np.sin(bend)]])
     ctrl = np.stack([rows, rows + [0.0, 30.0, 0.0]], axis=1)
     folded = NurbsSurface(1, 1, [0, 0, 0.5, 1, 1], [0, 0, 1, 1], ctrl, np.ones((3, 2)))
-    assert _smooth_knots(folded.knots_u, 1, folded.homogeneous, 1e-10).size == 0
+    assert not _smooth_knots(folded.knots_u, 1, folded.homogeneous, np.array([0.5]), 1e-10).any()
     # straight (no bend, even speed): smooth
     flat_rows = np.array([[-50.0, 0.0, 0.0], [0.0, 0.0, 0.0], [50.0, 0.0, 0.0]])
     flat = NurbsSurface(1, 1, [0, 0, 0.5, 1, 1], [0, 0, 1, 1], np.stack([flat_rows, flat_rows + [0, 30.0, 0]], axis=1), np.ones((3, 2)))
-    np.testing.assert_array_equal(_smooth_knots(flat.knots_u, 1, flat.homogeneous, 1e-10), [0.5])
+    assert _smooth_knots(flat.knots_u, 1, flat.homogeneous, np.array([0.5]), 1e-10).all()
 
 
 def test_chains_across_smooth_knots_and_a_crease_find_their_own_parameters():

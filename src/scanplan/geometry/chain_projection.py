@@ -177,11 +177,12 @@ def _anchor_batch(members: SurfaceSet, work: list, edges: list, sizes: np.ndarra
     return first
 
 
-def _smooth_knots(knots: np.ndarray, degree: int, pw: np.ndarray, tol: float) -> np.ndarray:
-    """The inner knots of multiplicity ``degree`` across which the surface is C1 after all.
+def _smooth_knots(knots: np.ndarray, degree: int, pw: np.ndarray, values: np.ndarray, tol: float) -> np.ndarray:
+    """Which of the inner knot ``values`` (C0 knots) the surface is C1 across after all, (len(values),) bool.
 
     ``pw`` (n, k, 4) are the homogeneous control points, the first index along
-    ``knots``.  At such a knot ``u*`` the surface interpolates the net's row ``r``
+    ``knots``; only knots of multiplicity exactly ``degree`` can be smooth.  At such
+    a knot ``u*`` the surface interpolates the net's row ``r``
     (points ``S_j``, weights ``w_j``), and its homogeneous first derivatives there
     are, from the left and from the right (The NURBS Book, section 3.3),
     ``D_L = p (Pw_r - Pw_r-1) / (u* - u_prev)`` and ``D_R = p (Pw_r+1 - Pw_r) / (u_next - u*)``,
@@ -192,12 +193,12 @@ def _smooth_knots(knots: np.ndarray, degree: int, pw: np.ndarray, tol: float) ->
     ``w_j`` (a rational circle's knots have both terms zero).  A knot is smooth where
     that is at most ``tol`` of the largest ``|c'_L,j|``.
     """
-    values, first, counts = np.unique(knots, return_index=True, return_counts=True)
+    first = np.searchsorted(knots, values, side="left")
     r = first - 1  # knots[r + 1 : r + p + 1] == u*
-    pick = (counts == degree) & (r >= 1) & (r + 1 < pw.shape[0])
-    u, r = values[pick], r[pick]
-    if r.size == 0:
-        return u
+    smooth = (np.searchsorted(knots, values, side="right") - first == degree) & (r >= 1) & (r + 1 < pw.shape[0])
+    if not smooth.any():
+        return smooth
+    u, r = values[smooth], r[smooth]
     d_left = degree * (pw[r] - pw[r - 1]) / (u - knots[r])[:, None, None]  # (knots, rows, 4)
     d_right = degree * (pw[r + 1] - pw[r]) / (knots[r + degree + 1] - u)[:, None, None]
     w = pw[r, :, 3]
@@ -208,7 +209,8 @@ def _smooth_knots(knots: np.ndarray, degree: int, pw: np.ndarray, tol: float) ->
     lam = np.sum(dw * w, axis=1) / np.sum(w * w, axis=1)
     diam = _norms(points.max(axis=1) - points.min(axis=1), 1)
     bound = (np.max(w * _norms(c_right - c_left, 2), axis=1) + np.max(np.abs(dw - lam[:, None] * w), axis=1) * diam) / w.min(axis=1)
-    return u[bound <= tol * _norms(c_left, 2).max(axis=1)]
+    smooth[smooth] = bound <= tol * _norms(c_left, 2).max(axis=1)
+    return smooth
 
 
 def _member_edges(members: SurfaceSet, boxes: list, tol: float) -> tuple[list, list]:
@@ -227,7 +229,7 @@ def _member_edges(members: SurfaceSet, boxes: list, tol: float) -> tuple[list, l
             per_knots.append(e)
             if e.size > 2:
                 pw = s.homogeneous if axis == 0 else s.homogeneous.transpose(1, 0, 2)
-                e = np.concatenate(([e[0]], np.setdiff1d(e[1:-1], _smooth_knots(t, p, pw, tol)), [e[-1]]))
+                e = np.concatenate(([e[0]], e[1:-1][~_smooth_knots(t, p, pw, e[1:-1], tol)], [e[-1]]))
             per_creases.append(e)
         knots.append(per_knots)
         creases.append(per_creases)
