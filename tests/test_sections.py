@@ -268,6 +268,21 @@ def test_sequence_numbers_of_any_padding_are_read_at_once():
     assert parse_iges(data).parameters == parse_iges(build([POINT, LINE])).parameters
 
 
+def test_non_ascii_data_columns_are_read_at_once():
+    """Bytes beyond ASCII in strings and start text go the whole-column way; elsewhere line by line."""
+    raw = "Sólido1".encode().decode("latin-1")
+    text = build([{"type": 406, "params": f"1,{len(raw)}H{raw};"}], start=(f"from {raw}",))
+    data = text.encode("latin-1")
+    assert sections._well_formed_sections(data) == _split_line_by_line(data)
+    lines = _lines_of(text)
+    k = next(k for k, line in enumerate(lines) if line[72] == "P")
+    lines[k] = lines[k][:66] + "\xe9" + lines[k][67:]     # in the P record's back pointer
+    assert sections._well_formed_sections("\n".join(lines).encode("latin-1")) is None
+    lines = _lines_of(text)
+    lines[k] = lines[k][:60] + "\xe9" + lines[k][61:]     # in its data columns
+    assert sections._well_formed_sections("\n".join(lines).encode("latin-1")) is not None
+
+
 _FIELD_BYTES = st.sampled_from(list(" 0123456789+-x"))
 
 

@@ -388,12 +388,16 @@ def _split_sections(data: bytes, path: str, notes: _Notes
 _SECTION_ORDER_RE = re.compile("(S*)(G+)(D*)(P*)(T)")
 _CONTROL_BYTES = bytes(range(32)) + b"\x7f"
 _SEQUENCE_POWERS = 10 ** np.arange(6, -1, -1)   # columns 74-80 as decimal digits
+_COLUMN_NUMBERS = np.arange(_COLUMNS)
+_DATA_WIDTH_OF_LETTER = np.zeros(256, dtype=int)   # _DATA_WIDTH by the byte in column 73
+_DATA_WIDTH_OF_LETTER[[ord(letter) for letter in _DATA_WIDTH]] = list(_DATA_WIDTH.values())
 
 
 def _well_formed_sections(data: bytes) -> tuple[dict[str, list[str]], dict[str, int]] | None:
     """The records of a file whose every line is well formed, or None for the line-by-line path.
 
-    Well formed: ASCII without control characters, every record of 80 columns ended
+    Well formed: no control characters, bytes beyond ASCII only in the data columns
+    of the start, global and parameter sections, every record of 80 columns ended
     by the same line end (LF or CR LF; the last record may lack it, empty lines may
     follow it), the section letters in the order S, G, D, P and one T at the end, and
     each section's sequence numbers 1, 2, ... right-aligned (blank or zero padded).
@@ -406,23 +410,27 @@ def _well_formed_sections(data: bytes) -> tuple[dict[str, list[str]], dict[str, 
     data = data.rstrip(b"\r\n") + eol   # empty lines after the last record are ignored
     stride = _COLUMNS + len(eol)
     count = len(data) // stride
-    if len(data) != count * stride or not data.isascii() \
-            or data[_COLUMNS::stride] != eol[:1] * count \
+    if len(data) != count * stride or data[_COLUMNS::stride] != eol[:1] * count \
             or data[stride - 1::stride] != b"\n" * count \
             or len(data) - len(data.translate(None, _CONTROL_BYTES)) != count * len(eol):
         return None
-    text = data.decode("ascii")
+    text = data.decode("latin-1")
     order = _SECTION_ORDER_RE.fullmatch(text[72::stride])
     if order is None:
         return None
-    columns = np.frombuffer(data, dtype=np.uint8).reshape(count, stride)[:, 73:80]
+    table = np.frombuffer(data, dtype=np.uint8).reshape(count, stride)
+    if not data.isascii():
+        widths = _DATA_WIDTH_OF_LETTER[table[:, 72]]
+        if ((table[:, :_COLUMNS] > 127) & (_COLUMN_NUMBERS >= widths[:, None])).any():
+            return None
+    columns = table[:, 73:80]
     digits = columns - np.uint8(48)         # blanks wrap round to 240
     is_digit = digits <= 9
     if not (is_digit | (columns == 32)).all() or not is_digit[:, -1].all() \
             or (is_digit[:, :-1] & ~is_digit[:, 1:]).any():   # a blank after a digit
         return None
     sequence = np.where(is_digit, digits, 0) @ _SEQUENCE_POWERS
-    lines = text.split(eol.decode("ascii"))
+    lines = text.split(eol.decode("latin-1"))
     records: dict[str, list[str]] = {letter: [] for letter in _SECTIONS}
     first: dict[str, int] = {}
     for group, letter in enumerate(_SECTIONS, start=1):
