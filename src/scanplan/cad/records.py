@@ -243,10 +243,10 @@ def _directory_columns(lines: list[str], p_count: int) -> np.ndarray | None:
 
     Per entry: the integer fields of ``_DE_INTEGERS`` in order but the second
     record's entity type (13 numbers), then the four two-digit parts of the status
-    number.  A fault is what :func:`_directory_rows`
-    raises for: a field that is not blank or an optionally signed integer, a status
-    that is not digits and blanks, entity types that differ between the two records,
-    parameter lines outside the P section.
+    number.  A fault is what :func:`_directory_rows` raises for: a field that is not
+    blank or an optionally signed integer, a status that is not digits and blanks,
+    entity types that differ between the two records, parameter lines outside the P
+    section.
     """
     if not lines:
         return np.zeros((0, 17), dtype=np.int64)
