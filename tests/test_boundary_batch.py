@@ -112,3 +112,24 @@ def test_agreement_of_few_samples_is_that_of_all_samples(name):
     for c, own in zip(several, np.split(t, np.cumsum(counts)[:-1])):
         np.testing.assert_array_equal(own, agreement._dense_parameters([c])[0])
         assert own[0] == c.domain[0] and own[-1] == c.domain[1] and np.all(np.diff(own) > 0)
+
+
+@pytest.mark.parametrize("name", ["example_45_faces.iges", "bracket.iges", "cube_cylinder.igs"])
+def test_faces_from_loops_chained_ahead_are_those_chained_alone(name):
+    """Loops chained ahead, their pole probes evaluated together, build the faces built without them."""
+    iges = read_iges(PARTS / name)
+    refs, _ = find_faces(iges)
+    tolerance = 5e-5 * _model_extent(iges)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        faces_module.prepare_boundaries(iges, refs, tolerance)
+        ahead = [k for k in iges.decoded if k[0] == "face loops"]
+        assert len(ahead) >= 5 and any(p is not None for k in ahead for _, _, p in iges.decoded[k][1])
+        built = [faces_module.build_face(iges, ref, tolerance) for ref in refs]
+        for k in ahead:
+            del iges.decoded[k]
+        alone = [faces_module.build_face(iges, ref, tolerance) for ref in refs]
+    for a, b in zip(built, alone):
+        np.testing.assert_array_equal(a.surface.control_points, b.surface.control_points)
+        for la, lb in zip([a.domain.outer, *a.domain.holes], [b.domain.outer, *b.domain.holes], strict=True):
+            np.testing.assert_array_equal(la, lb)

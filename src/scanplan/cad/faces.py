@@ -16,7 +16,6 @@ the NURBS parameters.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,6 +26,7 @@ from scanplan.cad.sections import IgesFile
 from scanplan.cad.surfaces import decode_surface
 from scanplan.cad.topology import FaceRef, _int
 from scanplan.cad.transforms import entity_transform
+from scanplan.cad.pieces import _chain, _chained, _Piece
 from scanplan.cad.trim_domains import (
     _assemble_domain,
     _closed_periods,
@@ -34,6 +34,7 @@ from scanplan.cad.trim_domains import (
     _fix_singular,
     _moved_seam,
     _scale,
+    _singular_probes,
     _unwrap,
 )
 from scanplan.errors import GeometryError, IgesError, ScanplanError
@@ -67,14 +68,6 @@ class FaceGeometry:
     surface_type: int
     surface_entity: int
     sense: int
-
-
-@dataclass
-class _Piece:
-    """A boundary piece: model-space points and their analytic surface parameters."""
-
-    xyz: np.ndarray  # (k, 3)
-    uv: np.ndarray  # (k, 2)
 
 
 def _breaks(c: NurbsCurve) -> np.ndarray:
@@ -239,6 +232,7 @@ def prepare_boundaries(iges: IgesFile, refs: list[FaceRef], tolerance: float) ->
     _discretize_ahead(iges, plans, tolerance)
     _project_ahead(iges, plans, tolerance)
     _closed_ahead(iges, [surf_de for surf_de, _ in plans])
+    _loops_ahead(iges, refs, tolerance)
 
 
 def _closed_surface(iges: IgesFile, surf_de: int):
@@ -646,59 +640,6 @@ def _loop_508(iges: IgesFile, de: int, sdef, tolerance: float) -> list[_Piece]:
     return _project_polylines(iges, _polylines_of(iges, edges, tolerance), sdef)
 
 
-def _distances(points: np.ndarray, to: np.ndarray) -> np.ndarray:
-    """Euclidean distances of points ``(..., 3)`` to one point, as :func:`np.linalg.norm` over the last axis."""
-    return np.sqrt(np.add.reduce(np.square(points - to), axis=-1))
-
-
-def _gap(a: np.ndarray, b: np.ndarray) -> float:
-    """The distance of two points, as :func:`np.linalg.norm` of their difference gives it."""
-    d = a - b
-    return math.sqrt(d.dot(d))
-
-
-def _chain(pieces: list[_Piece], join_tol: float) -> _Piece:
-    """Concatenate pieces into one closed loop, in whatever order and direction they come.
-
-    Exporters list a boundary's curves in order, in reverse order (CATIA writes some
-    composite curves backwards) or with reversed constituents; the loop is grown
-    from the first piece by always taking the unused piece with an end nearest to
-    the loop's current end (model space), reversed where needed.
-    """
-    pieces = [pc for pc in pieces if pc.xyz.shape[0] >= 2]
-    if not pieces:
-        raise GeometryError("a boundary loop with no curves")
-    ends = np.array([[pc.xyz[0], pc.xyz[-1]] for pc in pieces])  # (n, 2, 3): start and stop of each piece
-    first = pieces[0]
-    rest = list(range(1, len(pieces)))
-    if rest:
-        # orient the first piece so that its end leads on to the nearest other piece
-        others = ends[1:].reshape(-1, 3)
-        if _distances(others, first.xyz[0]).min() < _distances(others, first.xyz[-1]).min():
-            first = _Piece(first.xyz[::-1], first.uv[::-1])
-    xyz = [first.xyz]
-    uv = [first.uv]
-    end = first.xyz[-1]
-    while rest:
-        d = _distances(ends[rest], end)  # (r, 2): to the starts and to the stops
-        k = int(np.argmin(np.minimum(d[:, 0], d[:, 1])))
-        pc = pieces[rest.pop(k)]
-        if d[k, 1] < d[k, 0]:
-            pc = _Piece(pc.xyz[::-1], pc.uv[::-1])
-        if _gap(pc.xyz[0], end) <= join_tol:
-            xyz.append(pc.xyz[1:])
-            uv.append(pc.uv[1:])
-        else:
-            xyz.append(pc.xyz)
-            uv.append(pc.uv)
-        end = pc.xyz[-1]
-    xyz_all = np.concatenate(xyz)
-    uv_all = np.concatenate(uv)
-    if xyz_all.shape[0] > 2 and _gap(xyz_all[-1], xyz_all[0]) <= join_tol:
-        xyz_all, uv_all = xyz_all[:-1], uv_all[:-1]
-    return _Piece(xyz_all, uv_all)
-
-
 def build_face(iges: IgesFile, ref: FaceRef, tolerance: float) -> FaceGeometry:
     """The exact geometry of one face occurrence, in model space (file units).
 
@@ -714,21 +655,10 @@ def build_face(iges: IgesFile, ref: FaceRef, tolerance: float) -> FaceGeometry:
         raise iges.error(f"cannot build the face: {kind}", entity=ref.entity) from None
 
 
-def _build_face(iges: IgesFile, ref: FaceRef, tolerance: float) -> FaceGeometry:
-    """The exact geometry of one face occurrence, in model space (file units).
-
-    Parameters
-    ----------
-    iges : IgesFile
-    ref : FaceRef
-    tolerance : float
-        Chordal tolerance for the trimming polylines, file units.
-
-    Raises
-    ------
-    IgesError, GeometryError
-        When the face cannot be built; the caller leaves it out with a warning.
-    """
+def _face_pieces(iges: IgesFile, ref: FaceRef, tolerance: float) -> tuple:
+    """What a face is built from: its surface definition and DE, the pieces of each
+    boundary loop in file order, the outer loop's index (None: the largest), whether
+    the surface's natural bounds are the outer loop, and the face entity's placement."""
     de = ref.entity
     t = ref.entity_type
     p = iges.parameters.get(de, ())
@@ -770,18 +700,91 @@ def _build_face(iges: IgesFile, ref: FaceRef, tolerance: float) -> FaceGeometry:
         if t == 108 and hasattr(sdef, "boundary") and sdef.boundary:
             natural_outer = False
             loops_pieces.append(_model_pieces(iges, sdef.boundary, sdef, tolerance))
+    return sdef, surf_de, loops_pieces, outer_index, natural_outer, placement
 
-    loops: list[np.ndarray] = []
-    scale = 1.0
-    for pieces in loops_pieces:
-        pieces = [pc for pc in pieces if pc is not None]
-        if not pieces:
+
+#: loops with up to this many probe points (:func:`_singular_probes`) are evaluated together;
+#: a surface set costs more per point than one surface, so longer loops are evaluated alone
+_PROBES_TOGETHER = 256
+
+
+def _loops_ahead(iges: IgesFile, refs: list[FaceRef], tolerance: float) -> None:
+    """Chain ahead the loops of all faces and look for poles on short B-spline ones in one evaluation.
+
+    Per face entity, its :func:`_face_pieces` and per loop the chained parameters,
+    the scale so far and the points of :func:`~scanplan.cad.trim_domains._singular_probes`
+    (evaluated together for the loops on
+    :class:`~scanplan.cad.surface_defs.BSplineSurfaceDef` surfaces with at most
+    :data:`_PROBES_TOGETHER` of them, :class:`~scanplan.geometry.surface_sets.SurfaceSet`;
+    None for the others) go into the file's memo for :func:`_build_face`. Faces
+    that fail are left to fail on their own.
+    """
+    from scanplan.cad.surface_defs import BSplineSurfaceDef
+    from scanplan.geometry.surface_sets import SurfaceSet
+
+    faces, probes = {}, []  # probes: (face entity, loop, B-spline surface, probe parameters)
+    for ref in refs:
+        if ref.entity in faces or ("face loops", ref.entity, tolerance) in iges.decoded:
             continue
-        scale = max(scale, _scale(np.vstack([pc.xyz for pc in pieces])))
-        chained = _chain(pieces, join_tol=max(1e3 * tolerance, 1e-4 * scale))
-        uv = _fix_singular(sdef, chained.uv, scale)
-        uv = _unwrap(uv, sdef.period_u, sdef.period_v)
-        loops.append(uv)
+        try:
+            face = _face_pieces(iges, ref, tolerance)
+            loops, scale = [], 1.0
+            for pieces in face[2]:
+                chained, scale = _chained(pieces, tolerance, scale)
+                if chained is not None:
+                    loops.append([chained.uv, scale, None])
+        except (IndexError, KeyError, TypeError, ScanplanError):
+            continue
+        faces[ref.entity] = (face, loops)
+        sdef = face[0]
+        if type(getattr(sdef, "_sdef", sdef)) is BSplineSurfaceDef:
+            for k, (uv, _, _) in enumerate(loops):
+                at = _singular_probes(sdef, uv)
+                # non-finite ones fail in the face's own evaluation, larger ones cost less there
+                if at.shape[0] <= _PROBES_TOGETHER and np.all(np.isfinite(at)):
+                    probes.append((ref.entity, k, sdef.surface, at))
+    if probes:
+        members = {id(surface): surface for _, _, surface, _ in probes}  # each surface once
+        place = {key: i for i, key in enumerate(members)}
+        uv = np.vstack([at for _, _, _, at in probes])
+        which = np.repeat([place[id(surface)] for _, _, surface, _ in probes], [at.shape[0] for _, _, _, at in probes])
+        points = SurfaceSet(tuple(members.values())).derivatives(which, uv[:, 0], uv[:, 1], 0)[:, 0, 0]
+        for (entity, k, _, _), pts in zip(probes, np.split(points, np.cumsum([at.shape[0] for *_, at in probes])[:-1])):
+            faces[entity][1][k][2] = pts
+    for entity, kept in faces.items():
+        iges.decoded[("face loops", entity, tolerance)] = kept
+
+
+def _build_face(iges: IgesFile, ref: FaceRef, tolerance: float) -> FaceGeometry:
+    """The exact geometry of one face occurrence, in model space (file units).
+
+    The loops come from the file's memo where :func:`prepare_boundaries` chained them.
+
+    Parameters
+    ----------
+    iges : IgesFile
+    ref : FaceRef
+    tolerance : float
+        Chordal tolerance for the trimming polylines, file units.
+
+    Raises
+    ------
+    IgesError, GeometryError
+        When the face cannot be built; the caller leaves it out with a warning.
+    """
+    kept = iges.decoded.get(("face loops", ref.entity, tolerance))
+    face = kept[0] if kept is not None else _face_pieces(iges, ref, tolerance)
+    sdef, surf_de, loops_pieces, outer_index, natural_outer, placement = face
+    loops: list[np.ndarray] = []
+    if kept is not None:
+        for uv, scale, probes in kept[1]:
+            loops.append(_unwrap(_fix_singular(sdef, uv, scale, probes), sdef.period_u, sdef.period_v))
+    else:
+        scale = 1.0
+        for pieces in loops_pieces:
+            chained, scale = _chained(pieces, tolerance, scale)
+            if chained is not None:
+                loops.append(_unwrap(_fix_singular(sdef, chained.uv, scale), sdef.period_u, sdef.period_v))
 
     if natural_outer:
         b = sdef.bounds

@@ -21,20 +21,28 @@ def _scale(points: np.ndarray) -> float:
     return float(np.linalg.norm(points.max(axis=0) - points.min(axis=0))) + 1e-300
 
 
-def _fix_singular(sdef, uv: np.ndarray, scale: float) -> np.ndarray:
-    """Spread points at a parametric singularity (pole, apex) along the pole line.
-
-    At a pole one analytic parameter is undetermined; the point is replaced by two
-    points carrying the previous and the next well-defined value of that parameter.
-    """
+def _singular_probes(sdef, uv: np.ndarray) -> np.ndarray:
+    """Where :func:`_fix_singular` looks for a singularity: the loop's points moved by a
+    millionth of the parameter range up and down in u, then up and down in v, stacked (4 n, 2)."""
     steps = []
     for axis in (0, 1):
         du = np.zeros(2)
         du[axis] = 1e-6 * _axis_span(sdef, axis, uv)
         steps.append(du)
-    # both directions' probes in one evaluation (the surface maps every point on its own)
+    return np.vstack([uv + steps[0], uv - steps[0], uv + steps[1], uv - steps[1]])
+
+
+def _fix_singular(sdef, uv: np.ndarray, scale: float, probes: np.ndarray | None = None) -> np.ndarray:
+    """Spread points at a parametric singularity (pole, apex) along the pole line.
+
+    At a pole one analytic parameter is undetermined; the point is replaced by two
+    points carrying the previous and the next well-defined value of that parameter.
+    ``probes`` are the model-space points of :func:`_singular_probes` where the
+    caller evaluated them.
+    """
     n0 = uv.shape[0]
-    probes = sdef.points(np.vstack([uv + steps[0], uv - steps[0], uv + steps[1], uv - steps[1]]))
+    if probes is None:  # both directions' probes in one evaluation (the surface maps every point on its own)
+        probes = sdef.points(_singular_probes(sdef, uv))
     for axis in (0, 1):
         if uv.shape[0] == n0:  # the loop is as probed
             plus = probes[2 * axis * n0 : (2 * axis + 1) * n0]
