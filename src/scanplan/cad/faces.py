@@ -7,11 +7,12 @@ surface's analytic parameters: parameter-space curves through the entity's own
 parametrization, model-space curves through the surface's exact inverse (Newton
 projection for freeform surfaces); a 142's parameter-space curve is taken only
 where it follows its model-space curve (:mod:`scanplan.cad.curve_agreement`). The
-pieces of a loop are chained end to end in model space, unwrapped across periodic
-seams, pole points are spread along the pole line, and loops that wind once around
-a periodic direction are closed along the seam (:mod:`scanplan.cad.trim_domains`). The analytic surface is then converted
-to a NURBS over the parameter range the loops cover, and the loops are mapped to
-the NURBS parameters.
+pieces of a loop are chained end to end in model space (:mod:`scanplan.cad.pieces`),
+unwrapped across periodic seams, pole points are spread along the pole line, and
+loops that wind once around a periodic direction are closed along the seam
+(:mod:`scanplan.cad.trim_domains`). The analytic surface is then converted to a
+NURBS over the parameter range the loops cover, and the loops are mapped to the
+NURBS parameters.
 """
 
 from __future__ import annotations
@@ -224,9 +225,11 @@ def prepare_boundaries(iges: IgesFile, refs: list[FaceRef], tolerance: float) ->
 
     What :func:`build_face` then finds in the file's memo: the polylines
     (:func:`_discretize_ahead`), their analytic surface parameters
-    (:func:`_project_ahead`) and the checks of parameter-space curves against
-    model-space ones (:func:`_boundary_calls`); every result is the one the face
-    gets alone, the parameters up to the continuation's accepted distance.
+    (:func:`_project_ahead`), the checks of parameter-space curves against
+    model-space ones (:func:`_boundary_calls`), the surfaces' closed directions
+    (:func:`_closed_ahead`) and the chained loops (:func:`_loops_ahead`); every
+    result is the one the face gets alone, the parameters up to the
+    continuation's accepted distance.
     """
     plans = _boundary_calls(iges, refs, tolerance)
     _discretize_ahead(iges, plans, tolerance)
