@@ -99,7 +99,8 @@ def test_agreement_of_few_samples_is_that_of_all_samples(name):
         tols.append(tol)
     rng = np.random.default_rng(1)
     n = len(polylines)
-    polylines += [p[::-1] for p in polylines[:n]] + [p + 3 * t * rng.standard_normal(p.shape) for p, t in zip(polylines[:n], tols)]
+    polylines += [p[::-1] for p in polylines[:n]]
+    polylines += [p + 3 * t * rng.standard_normal(p.shape) for p, t in zip(polylines[:n], tols)]
     polylines += polylines[1 : n] + polylines[:1]
     curves, tols = curves * 4, tols * 4
     got = agreement._agreements(polylines, curves, tols)

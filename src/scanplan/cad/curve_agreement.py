@@ -148,7 +148,8 @@ def _agrees_dense(polyline: np.ndarray, model: np.ndarray, tol: float, probes: i
         from scipy.spatial import cKDTree
 
         _, near = cKDTree(model).query(q)
-    return _verdicts([polyline], q, np.zeros(q.shape[0], dtype=np.intp), near, model, np.array([0, model.shape[0]]), [tol])[0]
+    one = np.zeros(q.shape[0], dtype=np.intp)  # every probe of the one check
+    return _verdicts([polyline], q, one, near, model, np.array([0, model.shape[0]]), [tol])[0]
 
 
 def _agreements(
@@ -164,8 +165,13 @@ def _agreements(
     calls. Checks where that does not hold (:func:`_prunable`) compare against all
     their samples (:func:`_agrees_dense`). The verdicts are those of all samples.
     """
-    todo = [k for k, (p, curves) in enumerate(zip(polylines, curve_lists)) if np.all(np.isfinite(p)) and all(c.dim == 3 for c in curves)]
-    found = _pruned_agreements([polylines[k] for k in todo], [curve_lists[k] for k in todo], [tols[k] for k in todo], probes)
+    todo = [
+        k for k, (p, curves) in enumerate(zip(polylines, curve_lists))
+        if np.all(np.isfinite(p)) and all(c.dim == 3 for c in curves)
+    ]
+    found = _pruned_agreements(
+        [polylines[k] for k in todo], [curve_lists[k] for k in todo], [tols[k] for k in todo], probes
+    )
     verdicts = dict(zip(todo, found))
     return [
         verdicts[k] if verdicts.get(k) is not None else _agrees_dense(polyline, _dense_samples(curves), tol, probes)
@@ -189,7 +195,8 @@ def _prunable(curves: list[NurbsCurve], check_of_curve: np.ndarray, counts: np.n
     ctrl_check = np.repeat(check_of_curve, [c.weights.size for c in curves])
     bad_knots = np.bincount(knot_check[np.abs(knots) > limit], minlength=n_checks)
     bad_ctrl = np.bincount(ctrl_check[(np.abs(ctrl).max(axis=1) * w > limit) | (w < 1 / limit)], minlength=n_checks)
-    bad_spans = np.bincount(span_check[(b - a <= 1 / limit) | ~(a + (b - a) * _SPAN_FRACTIONS[-1] < b)], minlength=n_checks)
+    past_end = ~(a + (b - a) * _SPAN_FRACTIONS[-1] < b)  # a sample that rounds onto the next span's knot
+    bad_spans = np.bincount(span_check[(b - a <= 1 / limit) | past_end], minlength=n_checks)
     samples = np.bincount(check_of_curve, weights=counts, minlength=n_checks)
     return (bad_knots == 0) & (bad_ctrl == 0) & (bad_spans == 0) & (samples <= _BRUTE_NEAREST)
 
@@ -236,7 +243,8 @@ def _pruned_agreements(polylines, curve_lists, tols, probes: int) -> list[bool |
         return [next(found) if good else None for good in ok]
     t, _ = _dense_parameters(flat)
     sample_curve = np.repeat(np.arange(len(flat)), counts)
-    check_start = np.concatenate([[0], np.cumsum(np.bincount(check_of_curve, weights=counts, minlength=n_checks))]).astype(np.intp)
+    per_check = np.bincount(check_of_curve, weights=counts, minlength=n_checks)
+    check_start = np.concatenate([[0], np.cumsum(per_check)]).astype(np.intp)  # each check's samples
     curve_start = np.cumsum(counts) - counts
     rank = np.arange(a.size) - np.searchsorted(span_curve, span_curve, side="left")  # of each span in its curve
     span_start = curve_start[span_curve] + _SPAN_FRACTIONS.size * rank  # index of each span's first sample

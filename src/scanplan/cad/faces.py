@@ -204,7 +204,8 @@ def _boundary_calls(iges: IgesFile, refs: list[FaceRef], tolerance: float) -> li
             except ScanplanError:
                 continue
     _param_pieces_ahead(iges, [(q, surfaces[de]) for de, _, _, params in faces if de in surfaces for q in params], tolerance)
-    _disagreements_ahead(iges, [(b, c, surfaces[de]) for de, _, checks, _ in faces if de in surfaces for b, c in checks], tolerance)
+    checked = [(bptr, cptr, surfaces[de]) for de, _, checks, _ in faces if de in surfaces for bptr, cptr in checks]
+    _disagreements_ahead(iges, checked, tolerance)
     out = []
     for surf_de, calls, checks, _ in faces:
         if checks and surf_de in surfaces:
@@ -489,7 +490,9 @@ def _param_pieces_ahead(iges: IgesFile, requests: list[tuple[int, object]], tole
         memo[key] = tuple(_Piece(p, q) for p, q in own if p.shape[0] >= 2)
 
 
-def _check_of(iges: IgesFile, pieces: list[_Piece], cptr: int, tolerance: float) -> tuple[list[NurbsCurve], np.ndarray, float]:
+def _check_of(
+    iges: IgesFile, pieces: list[_Piece], cptr: int, tolerance: float
+) -> tuple[list[NurbsCurve], np.ndarray, float]:
     """What :func:`_disagrees` compares: the model-space curves, the parameter-space pieces
     joined into one polyline, and the distance allowed between them."""
     joined = _chain(list(pieces), 10 * tolerance) if len(pieces) > 1 else pieces[0]
