@@ -115,7 +115,8 @@ def test_the_knots_of_rational_circles_are_smooth_and_a_kink_is_not():
     assert not _smooth_knots(folded.knots_u, 1, folded.homogeneous, np.array([0.5]), 1e-10).any()
     # straight (no bend, even speed): smooth
     flat_rows = np.array([[-50.0, 0.0, 0.0], [0.0, 0.0, 0.0], [50.0, 0.0, 0.0]])
-    flat = NurbsSurface(1, 1, [0, 0, 0.5, 1, 1], [0, 0, 1, 1], np.stack([flat_rows, flat_rows + [0, 30.0, 0]], axis=1), np.ones((3, 2)))
+    flat_ctrl = np.stack([flat_rows, flat_rows + [0, 30.0, 0]], axis=1)
+    flat = NurbsSurface(1, 1, [0, 0, 0.5, 1, 1], [0, 0, 1, 1], flat_ctrl, np.ones((3, 2)))
     assert _smooth_knots(flat.knots_u, 1, flat.homogeneous, np.array([0.5]), 1e-10).all()
 
 
@@ -125,7 +126,8 @@ def test_chains_across_smooth_knots_and_a_crease_find_their_own_parameters():
     uv_torus = np.column_stack([t * 2 * np.pi, 0.3 + 0.2 * np.sin(5 * t)])
     bend = np.deg2rad(30.0)
     rows = np.array([[-50.0, 0.0, 0.0], [0.0, 0.0, 0.0], [50.0 * np.cos(bend), 0.0, 50.0 * np.sin(bend)]])
-    folded = NurbsSurface(1, 1, [0, 0, 0.5, 1, 1], [0, 0, 1, 1], np.stack([rows, rows + [0, 30.0, 0]], axis=1), np.ones((3, 2)))
+    ctrl = np.stack([rows, rows + [0, 30.0, 0]], axis=1)
+    folded = NurbsSurface(1, 1, [0, 0, 0.5, 1, 1], [0, 0, 1, 1], ctrl, np.ones((3, 2)))
     uv_fold = np.column_stack([np.linspace(0.05, 0.95, 101), np.linspace(0.1, 0.9, 101)])  # crosses the fold at u = 0.5
     surfaces = [torus, folded]
     uvs = [uv_torus, uv_fold]

@@ -147,7 +147,9 @@ def _neighbour_seeds(
     return list(zip(np.split(rest - offset[owner], cuts), np.split(seeds, cuts)))
 
 
-def _anchor_batch(members: SurfaceSet, work: list, edges: list, sizes: np.ndarray, reach: float, tol: float, max_iter: int) -> list:
+def _anchor_batch(
+    members: SurfaceSet, work: list, edges: list, sizes: np.ndarray, reach: float, tol: float, max_iter: int
+) -> list:
     """Per item of ``work``, ``(uv, xyz, dist)`` of its anchors, each from its coarse-grid samples.
 
     An anchor starts from its nearest sample; where that result lies farther than
@@ -157,10 +159,15 @@ def _anchor_batch(members: SurfaceSet, work: list, edges: list, sizes: np.ndarra
     seeds = [_coarse_seeds(*grid, pts[anchors]) for _, pts, _, _, anchors, grid in work]
     first = _newton_batch(
         members,
-        [(pts[anchors], lo, hi, s.reshape(-1, k, 2)[:, 0], 1) for (_, pts, lo, hi, anchors, _), (s, k) in zip(work, seeds)],
+        [
+            (pts[anchors], lo, hi, s.reshape(-1, k, 2)[:, 0], 1)
+            for (_, pts, lo, hi, anchors, _), (s, k) in zip(work, seeds)
+        ],
         edges, sizes, tol, max_iter,
     )
-    astray = [np.flatnonzero(~(dist <= reach)) if k > 1 else np.empty(0, dtype=int) for (_, _, dist), (_, k) in zip(first, seeds)]
+    astray = [
+        np.flatnonzero(~(dist <= reach)) if k > 1 else np.empty(0, dtype=int) for (_, _, dist), (_, k) in zip(first, seeds)
+    ]
     if not any(a.size for a in astray):
         return first
     more = _newton_batch(
@@ -208,7 +215,8 @@ def _smooth_knots(knots: np.ndarray, degree: int, pw: np.ndarray, values: np.nda
     dw = d_right[..., 3] - d_left[..., 3]
     lam = np.sum(dw * w, axis=1) / np.sum(w * w, axis=1)
     diam = _norms(points.max(axis=1) - points.min(axis=1), 1)
-    bound = (np.max(w * _norms(c_right - c_left, 2), axis=1) + np.max(np.abs(dw - lam[:, None] * w), axis=1) * diam) / w.min(axis=1)
+    spread = np.max(np.abs(dw - lam[:, None] * w), axis=1) * diam
+    bound = (np.max(w * _norms(c_right - c_left, 2), axis=1) + spread) / w.min(axis=1)
     smooth[smooth] = bound <= tol * _norms(c_left, 2).max(axis=1)
     return smooth
 
