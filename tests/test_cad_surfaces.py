@@ -28,8 +28,8 @@ from scanplan.cad.curves import decode_curve
 from scanplan.cad.sections import DirectoryEntry, GlobalSection, IgesFile, IgesWarning, read_iges
 from scanplan.cad.surfaces import SURFACE_TYPES, SurfaceNotSupported, decode_surface
 from scanplan.errors import GeometryError, IgesError
-from scanplan.geometry.nurbs import curve_points, surface_points
-from scanplan.geometry.projection import closest_point_on_curve
+from scanplan.geometry.nurbs import curve_points, surface_derivatives, surface_points
+from scanplan.geometry.projection import closest_point_on_curve, closest_point_on_surface
 
 DATA = "/work/shared/data/iges"
 FILES = sorted(glob.glob(os.path.join(DATA, "**", "*.ig*s"), recursive=True))
@@ -416,6 +416,44 @@ def test_surface_of_revolution_120_line_and_arc_generatrices():
     np.testing.assert_allclose(pts, _rodrigues(gen, np.zeros(3), np.array([0.0, 0.0, 1.0]), t[:, 1]), atol=1e-14)
     uv, box = _grid(sphere.bounds)
     np.testing.assert_allclose(np.linalg.norm(sphere.points(uv), axis=1), 3.0, rtol=1e-14)
+
+
+def test_surface_of_revolution_inverse_in_closed_form_matches_the_closest_point_search():
+    """The closed-form inverse of a 120 (angle about the axis, then the closest generatrix point
+    in the meridian half-plane) against the Newton search on the natural NURBS and, on the
+    sphere, the radial projection."""
+    iges = make_iges({
+        1: (110, (0.0, 0.0, 0.0, 0.0, 0.0, 2.0)),  # axis: +z through the origin
+        3: (110, (1.0, 0.0, 0.0, 2.0, 0.0, 1.0)),  # a cone frustum ...
+        5: (120, (1, 3, 0.25, 1.5 * np.pi)),  # ... over part of a turn
+        7: (124, (1.0, 0, 0, 0, 0, 0, -1.0, 0, 0, 1.0, 0, 0)),  # x-y plane to x-z plane
+        9: (100, (0.0, 0.0, 0.0, 0.0, -3.0, 0.0, 3.0), 0, 7),  # half circle of radius 3 in x-z
+        11: (120, (1, 9, 0.0, TWO_PI)),  # a sphere
+        13: (126, (3, 2, 1, 0, 1, 0, 0, 0, 0, 0.5, 1, 1, 1, 1, 1, 1, 1,
+                   1.0, 0, 0, 2.0, 0, 0.5, 1.5, 0, 1.5, 2.5, 0, 2.0, 0, 1, 0, 1, 0)),  # quadratic in x-z
+        15: (120, (1, 13, 0.0, TWO_PI)),
+        17: (110, (1.0, 0.0, 0.0, 1.0, 1.0, 1.0)),  # a skew line: a hyperboloid of one sheet
+        19: (120, (1, 17, 0.0, np.pi)),
+    })
+    rng = np.random.default_rng(7)
+    for de in (5, 11, 15, 19):
+        sdef = decode_surface(iges, de)
+        assert (sdef._meridian is None) == (de == 19)
+        s0, s1, a0, a1 = sdef.bounds
+        analytic = np.column_stack([rng.uniform(s0, s1, 200), rng.uniform(a0, a1, 200)])
+        surface, uv_map = sdef.to_nurbs()
+        on = sdef.points(analytic)
+        st = uv_map(analytic)
+        ders = surface_derivatives(surface, st[:, 0], st[:, 1], 1)
+        normal = np.cross(ders[:, 1, 0], ders[:, 0, 1])
+        normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+        pts = on + rng.uniform(-0.05, 0.05, (200, 1)) * normal
+        found = sdef.analytic_parameters(pts)
+        search = uv_map.inverse(closest_point_on_surface(surface, pts)[0])
+        np.testing.assert_allclose(found, search, atol=1e-8)
+        np.testing.assert_allclose(found, analytic, atol=1e-8)
+        if de == 11:
+            np.testing.assert_allclose(sdef.points(found), 3.0 * pts / np.linalg.norm(pts, axis=1, keepdims=True), atol=1e-12)
 
 
 def test_tabulated_cylinder_122_normalized_parameters():

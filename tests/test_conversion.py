@@ -21,6 +21,8 @@ from scanplan.geometry.nurbs import (
     surface_points,
 )
 
+from scanplan.geometry.projection import closest_point_on_curve
+
 from geomdl_reference import gd_curve_points, gd_surface_points
 
 TOL = 1e-9
@@ -331,3 +333,28 @@ def test_inverse_parametrizations_wrap_angles():
         cv.cylinder_parameters(pts, np.zeros(3), z, 3 * z)
     with pytest.raises(GeometryError, match=r"\(m, 3\)"):
         cv.sphere_parameters(np.zeros((4, 2)), np.zeros(3), z, x)
+
+
+def test_circle_of_arc_and_closest_arc_parameters_against_newton():
+    """circle_of_arc recovers the frame of any circular_arc (2-D and 3-D, after a rigid motion),
+    refuses an ellipse and a reweighted arc, and circular_arc_parameters gives the closest
+    points that the Newton search finds, ends included."""
+    rng = np.random.default_rng(3)
+    for dim in (2, 3, 3, 3):
+        center = rng.normal(size=dim) * 50.0
+        x_axis, y_axis = rng.normal(size=dim), rng.normal(size=dim)
+        a0 = rng.uniform(-4.0, 4.0)
+        a1 = a0 + rng.uniform(0.2, 2.0 * np.pi)
+        arc = cv.circular_arc(center, x_axis, y_axis, rng.uniform(1.0, 100.0), a0, a1)
+        circle = cv.circle_of_arc(arc)
+        assert circle is not None
+        pts = curve_points(arc, rng.uniform(a0 - 1.0, a1 + 1.0, 300)) + rng.normal(size=(300, dim))
+        t = cv.circular_arc_parameters(pts, circle, a0, a1)
+        t_newton, _, d_newton = closest_point_on_curve(arc, pts)
+        d = np.linalg.norm(curve_points(arc, t) - pts, axis=1)
+        assert np.all(d <= d_newton + 1e-9)
+        np.testing.assert_allclose(t, t_newton, atol=1e-8)
+    ellipse = cv.ellipse_arc(np.zeros(3), [1.0, 0, 0], [0, 1.0, 0], 2.0, 1.0, 0.0, 2.0)
+    assert cv.circle_of_arc(ellipse) is None
+    bent = NurbsCurve(arc.degree, arc.knots, arc.control_points, arc.weights * np.linspace(1.0, 1.1, arc.weights.size))
+    assert cv.circle_of_arc(bent) is None

@@ -31,7 +31,7 @@ from scanplan.cad.transforms import apply_transform
 from scanplan.errors import GeometryError
 from scanplan.geometry import conversion
 from scanplan.geometry.nurbs import NurbsCurve, NurbsSurface, curve_points, surface_points
-from scanplan.geometry.projection import closest_point_on_surface
+from scanplan.geometry.projection import closest_point_on_curve, closest_point_on_surface
 from scanplan.geometry.refine import extract_curve
 
 __all__ = [
@@ -42,6 +42,9 @@ __all__ = [
 _TWO_PI = 2.0 * np.pi
 _DEG = np.pi / 180.0
 _INF = float("inf")
+#: how far (relative to its extent) a generatrix's control polygon may leave the half-plane through the
+#: axis for the closed-form inverse of a surface of revolution
+_MERIDIAN_RTOL = 1e-12
 
 
 @dataclass(frozen=True)
@@ -543,6 +546,69 @@ class RevolutionDef(_CurveBuiltDef):
         curve = self.generatrix.joined[0]
         base = curve_points(curve, np.clip(uv[:, 0], *curve.domain))
         return conversion.rotate_about_axis(base, self.axis_point, self.axis_dir, uv[:, 1])
+
+    @cached_property
+    def _meridian(self) -> np.ndarray | None:
+        """The unit direction from the axis toward the generatrix, where the generatrix lies in
+        one half-plane bounded by the axis (its control polygon to ``_MERIDIAN_RTOL`` of its
+        extent, and with it the curve); None where it does not."""
+        curve = self.generatrix.joined[0]
+        z = self.axis_dir / np.linalg.norm(self.axis_dir)
+        rel = curve.control_points - self.axis_point
+        radial = rel - np.outer(rel @ z, z)
+        rho = np.linalg.norm(radial, axis=1)
+        slack = _MERIDIAN_RTOL * max(float(np.abs(rel).max()), 1e-300)
+        far = int(np.argmax(rho))
+        if not rho[far] > slack:
+            return None
+        x = radial[far] / rho[far]
+        if np.abs(radial @ np.cross(z, x)).max() > slack or (radial @ x).min() < -slack:
+            return None
+        return x
+
+    @cached_property
+    def _generatrix_circle(self):
+        """:func:`scanplan.geometry.conversion.circle_of_arc` of the generatrix (None unless a circular arc)."""
+        return conversion.circle_of_arc(self.generatrix.joined[0])
+
+    def analytic_parameters(self, points):
+        """In closed form where the generatrix lies in a half-plane through the axis
+        (:meth:`_local_parameters`), else the closest point on the natural NURBS."""
+        if self._meridian is None:
+            return super().analytic_parameters(points)
+        return SurfaceDef.analytic_parameters(self, points)
+
+    def projection_target(self):
+        return None if self._meridian is not None else super().projection_target()
+
+    def _local_parameters(self, points):
+        """``(s, angle)`` of the closest surface points, for a generatrix in one half-plane.
+
+        Turned about the axis, a generatrix point at radius ``rho_g`` and height ``h_g``
+        comes nearest to a point at ``(rho, h)`` in the point's own half-plane, at distance
+        ``|(rho - rho_g, h - h_g)|``.  So the angle is the point's angle from the
+        generatrix's half-plane (:func:`scanplan.geometry.conversion.revolution_parameters`,
+        taken in the turn that centres the sweep's gap on its ends), and ``s`` that of the
+        closest generatrix point to the point turned into that half-plane: in closed form
+        on a straight segment and a circular arc, else by
+        :func:`scanplan.geometry.projection.closest_point_on_curve`.
+        """
+        s0, s1, a0, a1 = self.natural_bounds
+        z = self.axis_dir / np.linalg.norm(self.axis_dir)
+        angle, h, rho = conversion.revolution_parameters(
+            points, self.axis_point, z, self._meridian, a0 - 0.5 * (_TWO_PI - (a1 - a0))
+        ).T
+        profile = self.axis_point + np.outer(h, z) + np.outer(rho, self._meridian)
+        curve = self.generatrix.joined[0]
+        if curve.degree == 1 and curve.weights.size == 2 and curve.weights[0] == curve.weights[1]:
+            a, b = curve.control_points
+            t0, t1 = curve.domain
+            s = t0 + (t1 - t0) * ((profile - a) @ (b - a) / ((b - a) @ (b - a)))
+        elif self._generatrix_circle is not None:
+            s = conversion.circular_arc_parameters(profile, self._generatrix_circle, *curve.domain)
+        else:
+            s = closest_point_on_curve(curve, profile, bounds=(s0, s1))[0]
+        return np.column_stack([np.clip(s, s0, s1), angle])
 
     def _local_nurbs(self, bounds):
         _angle_span(bounds[2], bounds[3], "RevolutionDef.to_nurbs")

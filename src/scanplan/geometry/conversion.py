@@ -61,7 +61,7 @@ __all__ = [
     "circular_arc", "ellipse_arc", "plane_patch", "cylinder_patch", "cone_patch",
     "sphere_patch", "torus_patch", "revolution_surface", "extrusion_surface", "ruled_surface",
     "plane_parameters", "cylinder_parameters", "cone_parameters", "sphere_parameters",
-    "torus_parameters", "revolution_parameters", "rotate_about_axis",
+    "torus_parameters", "revolution_parameters", "circle_of_arc", "circular_arc_parameters", "rotate_about_axis",
 ]
 
 _TWO_PI = 2.0 * np.pi
@@ -618,6 +618,66 @@ def revolution_parameters(
     """
     x, y, z = _local(points, axis_point, axis_dir, ref_dir, "revolution_parameters")
     return np.column_stack([_wrap(np.arctan2(y, x), float(angle_start)), z, np.hypot(x, y)])
+
+
+def circle_of_arc(curve: NurbsCurve) -> tuple[np.ndarray, np.ndarray, np.ndarray, float] | None:
+    """``(center, X, Y, radius)`` where a curve is exactly :func:`circular_arc` of them over its knots.
+
+    The circle through the curve's start and the points a third and two thirds along
+    its domain gives the frame (the start at angle ``U[0]``, turning from ``X`` to ``Y``);
+    the curve is the arc only if :func:`circular_arc` over ``[U[0], U[-1]]`` rebuilds
+    its knots, weights and control points to ``1e-12`` of their extent (so its knots
+    are angles and :func:`circular_arc_parameters` inverts it).  None otherwise.
+    """
+    from scanplan.geometry.nurbs import curve_points
+
+    if curve.degree != 2 or curve.dim not in (2, 3) or curve.weights.size % 2 == 0:
+        return None
+    a0, a1 = float(curve.knots[0]), float(curve.knots[-1])
+    if not 0.0 < a1 - a0 <= _TWO_PI * (1.0 + _ANGLE_TOL):
+        return None
+    pts = curve_points(curve, a0 + (a1 - a0) * np.array([0.0, 1.0 / 3.0, 2.0 / 3.0]))
+    pts = np.pad(pts, ((0, 0), (0, 3 - curve.dim)))
+    u, v = pts[1] - pts[0], pts[2] - pts[0]
+    n = np.cross(u, v)
+    nn = float(n @ n)
+    if not nn > 0.0:
+        return None
+    center = pts[0] + (np.cross(n, u) * (v @ v) - np.cross(n, v) * (u @ u)) / (2.0 * nn)  # circumcenter
+    radius = float(np.linalg.norm(pts[0] - center))
+    toward = (pts[0] - center) / radius  # the start, at angle a0
+    side = np.cross(n / np.sqrt(nn), toward)
+    x = np.cos(a0) * toward - np.sin(a0) * side
+    y = np.sin(a0) * toward + np.cos(a0) * side
+    center, x, y = center[: curve.dim], x[: curve.dim], y[: curve.dim]
+    try:
+        arc = circular_arc(center, x, y, radius, a0, a1)
+    except GeometryError:
+        return None
+    scale = _ANGLE_TOL * max(float(np.abs(curve.control_points).max()), radius)
+    same = (
+        arc.knots.shape == curve.knots.shape
+        and np.abs(arc.knots - curve.knots).max() <= _ANGLE_TOL * max(1.0, abs(a0), abs(a1))
+        and np.abs(arc.weights - curve.weights).max() <= _ANGLE_TOL
+        and np.abs(arc.control_points - curve.control_points).max() <= scale
+    )
+    return (center, x, y, radius) if same else None
+
+
+def circular_arc_parameters(points: np.ndarray, circle: tuple, angle0: float, angle1: float) -> np.ndarray:
+    """NURBS parameters (m,) of the closest points of :func:`circular_arc` ``(*circle, angle0, angle1)``.
+
+    The angle of each point about the centre in the arc's plane, those outside the
+    sweep set to the nearer end (the distance to a circle point grows with the angle
+    between them), mapped by :func:`angle_to_nurbs_parameter`.
+    """
+    center, x, y, _ = circle
+    a0, a1 = _sweep(angle0, angle1, "circular_arc_parameters")
+    rel = np.asarray(points, dtype=float) - center
+    turn = np.mod(np.arctan2(rel @ y, rel @ x) - a0, _TWO_PI)
+    past = turn - (a1 - a0)
+    turn = np.where(past > 0.0, np.where(past < _TWO_PI - turn, a1 - a0, 0.0), turn)
+    return angle_to_nurbs_parameter(a0 + turn, a0, a1)
 
 
 def rotate_about_axis(
