@@ -164,6 +164,21 @@ def test_find_span_and_basis_match_geomdl(seed):
     np.testing.assert_array_equal(ders[:, p + 1], 0.0)  # above the degree
 
 
+@pytest.mark.parametrize("seed", range(8))
+def test_first_derivatives_alone_match_geomdl_and_the_full_recursion(seed):
+    """Order 1 takes its own shorter path: against geomdl, and bit for bit the first two rows of order 2."""
+    rng = np.random.default_rng(100 + seed)
+    p = int(rng.integers(1, 7))
+    knots = random_knots(rng, p)
+    t = sample_params(rng, knots, p, 60)
+    span = find_span(knots, p, t)
+    first = basis_function_derivatives(knots, p, span, t, 1)
+    np.testing.assert_array_equal(first, basis_function_derivatives(knots, p, span, t, 2)[:, :2])
+    for i in range(t.size):
+        ref = np.array(helpers.basis_function_ders(p, knots.tolist(), int(span[i]), float(t[i]), 1))
+        np.testing.assert_allclose(first[i], ref, rtol=1e-9, atol=1e-9 * np.abs(ref).max())
+
+
 def test_find_span_ends_clamping_and_repeated_knots():
     knots = np.array([0, 0, 0, 1, 2, 2, 3, 4, 4, 4], float)  # p = 2, n = 7, double knot at 2
     span = find_span(knots, 2, [-5.0, 0.0, 0.5, 2.0, 3.999, 4.0, 9.0])

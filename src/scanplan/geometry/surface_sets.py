@@ -14,11 +14,16 @@ from functools import cached_property
 import numpy as np
 
 from scanplan.errors import GeometryError
-from scanplan.geometry.nurbs import NurbsSurface, _basis_ders, _basis_values, _contract_gathered, _rational_surface
+from scanplan.geometry.nurbs import (
+    _SURFACE_CHUNK,
+    NurbsSurface,
+    _basis_ders,
+    _basis_values,
+    _contract_gathered,
+    _rational_surface,
+)
 
 __all__ = ["SurfaceSet"]
-
-_CHUNK = 16384  # parameters evaluated together; larger inputs go in blocks of this size
 
 
 def _knot_layout(knot_vectors: list[np.ndarray], degree: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -128,8 +133,8 @@ class SurfaceSet:
             if rows.size == 0:
                 continue
             which = place[index[rows]]
-            for a in range(0, rows.size, _CHUNK):
-                r, w = rows[a : a + _CHUNK], which[a : a + _CHUNK]
+            for a in range(0, rows.size, _SURFACE_CHUNK):
+                r, w = rows[a : a + _SURFACE_CHUNK], which[a : a + _SURFACE_CHUNK]
                 out[r] = self._group_ders(group, w, u[r], v[r], p, q, order, total)
         return out
 
