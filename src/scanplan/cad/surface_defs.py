@@ -497,7 +497,8 @@ class _CurveBuiltDef(SurfaceDef):
 
     Model-space points are projected onto the exact NURBS over the natural bounds
     (Newton, :func:`scanplan.geometry.projection.closest_point_on_surface`) and mapped
-    back to analytic parameters.
+    back to analytic parameters; a surface of revolution whose generatrix lies in a
+    half-plane through its axis does it in closed form (:meth:`RevolutionDef._local_parameters`).
     """
 
     natural_bounds: tuple[float, float, float, float] = None
