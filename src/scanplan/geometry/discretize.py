@@ -22,6 +22,46 @@ def _deviation(p0: np.ndarray, p1: np.ndarray, probes: np.ndarray) -> np.ndarray
     return np.linalg.norm(rel - s[..., None] * chord[None], axis=-1).max(axis=0)
 
 
+def _distinct_breaks(breaks: list) -> tuple[np.ndarray, np.ndarray]:
+    """Each curve's breaks sorted without repeats (``np.unique`` of each), laid end to end:
+    the values (b,) float and their curve (b,) int.
+
+    Breaks that already increase within every curve (the usual case) are taken in one
+    pass; others go through ``np.unique`` one curve at a time.
+    """
+    arrays = [np.ravel(np.asarray(b, dtype=float)) for b in breaks]
+    values = np.concatenate(arrays)
+    owner = np.repeat(np.arange(len(arrays)), [b.size for b in arrays])
+    same = owner[1:] == owner[:-1]
+    if np.all((values[1:] >= values[:-1]) | ~same):  # sorted in every curve (NaN fails)
+        keep = np.ones(values.size, dtype=bool)
+        keep[1:] = ~same | (values[1:] != values[:-1])
+        return values[keep], owner[keep]
+    arrays = [np.unique(b) for b in arrays]
+    return np.concatenate(arrays), np.repeat(np.arange(len(arrays)), [b.size for b in arrays])
+
+
+def _start_parameters(breaks: list, per_interval: int) -> tuple[np.ndarray, np.ndarray]:
+    """The parameters every curve starts from, laid end to end (m,) float, and their number per curve (k,) int.
+
+    Per curve, its distinct breaks (:func:`_distinct_breaks`, at least two) with
+    ``per_interval`` even steps in every interval between them: ``b[i] + (b[i + 1] - b[i]) f``
+    for ``f = 0, 1 / per_interval, ...``, and its last break.
+    """
+    values, owner = _distinct_breaks(breaks)
+    counts = np.bincount(owner, minlength=len(breaks))
+    if np.any(counts < 2):
+        raise GeometryError("adaptive_parameters: a curve needs a parameter range of positive length")
+    last = np.cumsum(counts) - 1
+    step = np.zeros(values.size)
+    step[:-1] = values[1:] - values[:-1]
+    rows = values[:, None] + step[:, None] * (np.arange(per_interval) / per_interval)[None, :]
+    rows[last, 0] = values[last]
+    take = np.ones(rows.shape, dtype=bool)
+    take[last, 1:] = False
+    return rows[take], (counts - 1) * per_interval + 1
+
+
 def adaptive_parameters(
     evaluate: Callable[[np.ndarray], np.ndarray],
     breaks: np.ndarray,
@@ -131,18 +171,12 @@ def adaptive_samples_many(
     points : list of (n_i, k) float
         Per curve, ``evaluate`` at those parameters.
     """
-    breaks = [np.unique(np.asarray(b, dtype=float)) for b in breaks]
-    if any(b.size < 2 for b in breaks):
-        raise GeometryError("adaptive_parameters: a curve needs a parameter range of positive length")
+    k = len(breaks)
+    t, sizes = _start_parameters(breaks, per_interval) if k else (None, None)
     if not tolerance > 0:
         raise GeometryError(f"adaptive_parameters: tolerance must be > 0, got {tolerance}")
-    k = len(breaks)
     if k == 0:
         return [], []
-    fractions = np.arange(per_interval) / per_interval
-    starts = [np.append((b[:-1, None] + np.diff(b)[:, None] * fractions[None, :]).ravel(), b[-1]) for b in breaks]
-    t = np.concatenate(starts)
-    sizes = np.array([s.size for s in starts])
     owner_t = np.repeat(np.arange(k), sizes)
     pts = np.asarray(evaluate(t, owner_t), dtype=float)
     # open intervals (start and end parameters and points) of all curves; no interval
@@ -153,6 +187,7 @@ def adaptive_samples_many(
     a, b = t[:-1][inner], t[1:][inner]
     pa, pb = pts[:-1][inner], pts[1:][inner]
     owner = owner_t[:-1][inner]
+    increasing = bool(np.all(b > a))  # the start parameters already sorted without repeats
     accepted_t, accepted_owner, accepted_pts = [t], [owner_t], [pts]
     total = sizes.copy()
     for _ in range(max_rounds):
@@ -178,6 +213,9 @@ def adaptive_samples_many(
         b = np.concatenate([mid, b[split]])
         pa, pb = np.concatenate([pa[split], pm]), np.concatenate([pm, pb[split]])
         owner = np.concatenate([mid_owner, mid_owner])
+    if len(accepted_t) == 1 and increasing:  # nothing split: the start parameters as they are
+        cuts = np.cumsum(sizes)[:-1]
+        return np.split(t, cuts), np.split(pts, cuts)
     all_t, all_owner, all_pts = np.concatenate(accepted_t), np.concatenate(accepted_owner), np.concatenate(accepted_pts)
     if k == 1:
         t_sorted, first = np.unique(all_t, return_index=True)
