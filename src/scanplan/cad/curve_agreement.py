@@ -75,9 +75,22 @@ def _dense_samples(curves: list[NurbsCurve]) -> np.ndarray:
     return np.vstack([curve_points(c, s) for c, s in zip(curves, np.split(t, np.cumsum(counts)[:-1]))])
 
 
-def _probes(polyline: np.ndarray, probes: int) -> np.ndarray:
-    """The probe vertices of a polyline that :func:`_agrees` checks, (k, dim)."""
-    return polyline[np.unique(np.linspace(0, polyline.shape[0] - 1, probes).round().astype(int))]
+def _probe_rows(polylines: list[np.ndarray], probes: int) -> tuple[np.ndarray, np.ndarray]:
+    """The probe vertices of polylines that :func:`_agrees` checks (``probes >= 2`` a polyline),
+    stacked (k, dim), and the polyline of each (k,) int.
+
+    Per polyline of ``n`` vertices: those at ``np.linspace(0, n - 1, probes)`` rounded, without
+    repeats (the same multiples of ``(n - 1) / (probes - 1)``, the last ``n - 1``).
+    """
+    sizes = np.array([polyline.shape[0] for polyline in polylines])
+    index = np.arange(probes)[None, :] * ((sizes - 1) / (probes - 1))[:, None]
+    index[:, -1] = sizes - 1
+    index = index.round().astype(int)
+    keep = np.ones(index.shape, dtype=bool)
+    keep[:, 1:] = index[:, 1:] != index[:, :-1]  # rounded positions do not decrease
+    start = np.cumsum(sizes) - sizes
+    rows = (index + start[:, None])[keep]
+    return np.concatenate(polylines)[rows], np.repeat(np.arange(len(polylines)), keep.sum(axis=1))
 
 
 def _nearest(q: np.ndarray, model: np.ndarray) -> np.ndarray:
@@ -141,7 +154,7 @@ def _agrees_dense(polyline: np.ndarray, model: np.ndarray, tol: float, probes: i
     """:func:`_agrees` against all the dense samples ``model`` of the curves."""
     if not np.all(np.isfinite(model)):
         return False
-    q = _probes(polyline, probes)
+    q, _ = _probe_rows([polyline], probes)
     if model.shape[0] <= _BRUTE_NEAREST:
         near = _nearest(q, model)
     else:
@@ -232,7 +245,8 @@ def _pruned_agreements(polylines, curve_lists, tols, probes: int) -> list[bool |
         return []
     flat = [c for curves in curve_lists for c in curves]
     n_checks = len(curve_lists)
-    check_of_curve = np.repeat(np.arange(n_checks), [len(curves) for curves in curve_lists])
+    curves_per_check = np.array([len(curves) for curves in curve_lists])
+    check_of_curve = np.repeat(np.arange(n_checks), curves_per_check)
     a, b, span_curve, counts = _span_layout(flat)
     span_check = check_of_curve[span_curve]
     ok = _prunable(flat, check_of_curve, counts, a, b, span_check, n_checks)
@@ -266,9 +280,7 @@ def _pruned_agreements(polylines, curve_lists, tols, probes: int) -> list[bool |
         # evaluated from the curve's last span)
         return (span_start[spans][:, None] + np.arange(_SPAN_FRACTIONS.size + 1)[None, :]).ravel()
 
-    qs = [_probes(polyline, probes) for polyline in polylines]
-    q = np.vstack(qs)
-    probe_check = np.repeat(np.arange(n_checks), [x.shape[0] for x in qs])
+    q, probe_check = _probe_rows(polylines, probes)
     # every (probe, span) pair of a check, grouped by probe; the distance of the probe to the span's box
     first_span = np.searchsorted(span_check, np.arange(n_checks), side="left")
     per_probe = np.bincount(span_check, minlength=n_checks)[probe_check]
@@ -277,7 +289,10 @@ def _pruned_agreements(polylines, curve_lists, tols, probes: int) -> list[bool |
     pair_span = first_span[probe_check][pair_probe] + np.arange(pair_probe.size) - group[pair_probe]
     qp = q[pair_probe]
     gap = np.sqrt(np.sum(np.maximum(np.maximum(lo[pair_span] - qp, qp - hi[pair_span]), 0.0) ** 2, axis=1))
-    scale = np.array([max(np.abs(c.control_points).max() for c in curves) for curves in curve_lists])
+    # per check, the largest control-point coordinate of its curves (each check has some)
+    ctrl = np.abs(np.concatenate([c.control_points for c in flat])).max(axis=1)
+    curve_scale = np.maximum.reduceat(ctrl, np.cumsum([0] + [c.weights.size for c in flat])[:-1])
+    scale = np.maximum.reduceat(curve_scale, np.cumsum(curves_per_check) - curves_per_check)
     margin = 1e-9 * (1.0 + np.maximum(scale[probe_check], np.abs(q).max(axis=1)))
     # first the span with the nearest box of each probe, and the ends of every check
     at_closest = np.flatnonzero(gap == np.minimum.reduceat(gap, group)[pair_probe])
