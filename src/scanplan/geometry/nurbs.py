@@ -47,7 +47,8 @@ def _check_knots(knots: np.ndarray, degree: int, n_ctrl: int, what: str) -> None
             f"{what}: expected {n_ctrl + degree + 1} knots for {n_ctrl} control points "
             f"of degree {degree}, got {knots.size}"
         )
-    if not np.isfinite(knots).all() or (knots[1:] < knots[:-1]).any():
+    # non-decreasing (a NaN fails every comparison) from a finite first to a finite last knot
+    if not ((knots[1:] >= knots[:-1]).all() and -np.inf < knots[0] and knots[-1] < np.inf):
         raise GeometryError(f"{what}: knots must be finite and non-decreasing")
     if knots[degree] >= knots[n_ctrl]:
         raise GeometryError(f"{what}: empty parameter range [{knots[degree]}, {knots[n_ctrl]}]")
@@ -93,7 +94,9 @@ class NurbsCurve:
             raise GeometryError(f"NurbsCurve: control points must be (n, 2) or (n, 3), got {ctrl.shape}")
         if weights.shape != (ctrl.shape[0],):
             raise GeometryError(f"NurbsCurve: expected {ctrl.shape[0]} weights, got {weights.shape}")
-        if not np.isfinite(ctrl).all() or not np.isfinite(weights).all() or (weights <= 0).any():
+        # the least weight positive, the largest finite (a NaN fails both comparisons)
+        least, largest = np.minimum.reduce(weights, initial=np.inf), np.maximum.reduce(weights, initial=0.0)
+        if not (0.0 < least and largest < np.inf and np.isfinite(ctrl).all()):
             raise GeometryError("NurbsCurve: control points must be finite and weights positive")
         _check_knots(knots, int(self.degree), ctrl.shape[0], "NurbsCurve")
         for name, arr in (("knots", knots), ("control_points", ctrl), ("weights", weights)):
@@ -145,8 +148,23 @@ class NurbsCurve:
             Homogeneous affine matrix (4x4 for a 3D curve, 3x3 for a 2D one), mm.
         """
         mat = _affine_matrix(matrix, self.dim, "NurbsCurve.transformed")
-        ctrl = self.control_points @ mat[:-1, :-1].T + mat[:-1, -1]
-        return NurbsCurve(self.degree, self.knots, ctrl, self.weights)
+        return self.with_control_points(self.control_points @ mat[:-1, :-1].T + mat[:-1, -1])
+
+    def with_control_points(self, control_points: np.ndarray) -> NurbsCurve:
+        """This curve's degree, knots and weights with other control points, (n, 2) or (n, 3) float.
+
+        Only the new points are checked: the rest was when this curve was made.
+        """
+        ctrl = np.ascontiguousarray(control_points, dtype=float)
+        n = self.control_points.shape[0]
+        if ctrl.ndim != 2 or ctrl.shape[1] not in (2, 3) or ctrl.shape[0] != n:
+            raise GeometryError(f"NurbsCurve: control points must be ({n}, 2) or ({n}, 3), got {ctrl.shape}")
+        if not np.isfinite(ctrl).all():
+            raise GeometryError("NurbsCurve: control points must be finite and weights positive")
+        ctrl.setflags(write=False)
+        curve = object.__new__(type(self))
+        curve.__dict__.update(degree=self.degree, knots=self.knots, control_points=ctrl, weights=self.weights)
+        return curve
 
 
 @dataclass(frozen=True, eq=False)
