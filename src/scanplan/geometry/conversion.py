@@ -49,6 +49,8 @@ to get the NURBS parameters.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from scanplan.errors import GeometryError
@@ -58,7 +60,7 @@ from scanplan.geometry.refine import make_compatible, swap_uv
 
 __all__ = [
     "arc_segment_count", "angle_to_nurbs_parameter", "nurbs_parameter_to_angle", "line_segment",
-    "circular_arc", "ellipse_arc", "plane_patch", "cylinder_patch", "cone_patch",
+    "circular_arc", "circular_arc_xy", "ellipse_arc", "plane_patch", "cylinder_patch", "cone_patch",
     "sphere_patch", "torus_patch", "revolution_surface", "extrusion_surface", "ruled_surface",
     "plane_parameters", "cylinder_parameters", "cone_parameters", "sphere_parameters",
     "torus_parameters", "revolution_parameters", "circle_of_arc", "circular_arc_parameters", "rotate_about_axis",
@@ -85,7 +87,7 @@ def _number(value: float, what: str, positive: bool = False) -> float:
         x = float(value)
     except (TypeError, ValueError) as exc:
         raise GeometryError(f"{what}: expected a number, got {value!r}") from exc
-    if not np.isfinite(x) or (positive and x <= 0):
+    if not math.isfinite(x) or (positive and x <= 0):
         raise GeometryError(f"{what}: expected a finite{' positive' if positive else ''} number, got {x}")
     return x
 
@@ -149,24 +151,29 @@ def _wrap(angle: np.ndarray, start: float) -> np.ndarray:
 def arc_segment_count(sweep: float) -> int:
     """Number of A7.1 segments (1 to 4, each <= 90 degrees) for a sweep in ``(0, 2 pi]`` rad."""
     sweep = _number(sweep, "arc_segment_count", positive=True)
-    return int(min(4, max(1, np.ceil(sweep / (0.5 * np.pi) - _ANGLE_TOL * 4))))
+    return min(4, max(1, math.ceil(sweep / (0.5 * np.pi) - _ANGLE_TOL * 4)))
+
+
+#: Per segment count ``n``: where :func:`_unit_arc` takes its knots from its angles (the
+#: segment ends, the first and last three times, the inner ones twice).
+_ARC_KNOT_PLACES = {n: np.repeat(2 * np.arange(n + 1), [3] + [2] * (n - 1) + [3]) for n in range(1, 5)}
 
 
 def _unit_arc(a0: float, a1: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A7.1 on the unit circle: knots (angles), 2-D control points and weights."""
     n = arc_segment_count(a1 - a0)
     delta = (a1 - a0) / n
-    ends = a0 + delta * np.arange(n + 1)
-    ends[-1] = a1
-    mids = a0 + delta * (np.arange(n) + 0.5)
+    # the segment ends a0 + k delta at even places, their middles a0 + (k + 1/2) delta at odd ones
+    angles = a0 + delta * (0.5 * np.arange(2 * n + 1))
+    angles[-1] = a1
     half = np.cos(0.5 * delta)
     ctrl = np.empty((2 * n + 1, 2))
-    ctrl[0::2] = np.column_stack([np.cos(ends), np.sin(ends)])
-    ctrl[1::2] = np.column_stack([np.cos(mids), np.sin(mids)]) / half
+    ctrl[:, 0] = np.cos(angles)
+    ctrl[:, 1] = np.sin(angles)
+    ctrl[1::2] /= half
     weights = np.ones(2 * n + 1)
     weights[1::2] = half
-    knots = np.concatenate([[a0] * 3, np.repeat(ends[1:-1], 2), [a1] * 3])
-    return knots, ctrl, weights
+    return angles[_ARC_KNOT_PLACES[n]], ctrl, weights
 
 
 def _segments(t: np.ndarray, a0: float, a1: float) -> tuple[np.ndarray, float, np.ndarray]:
@@ -257,6 +264,29 @@ def circular_arc(
     """
     r = _number(radius, "circular_arc (radius)", positive=True)
     return _conic_arc(center, x_axis, y_axis, r, r, angle0, angle1, "circular_arc")
+
+
+def circular_arc_xy(center: np.ndarray, radius: float, angle0: float, angle1: float) -> NurbsCurve:
+    """Circular arc ``C + r (cos a, sin a, 0)``, ``a`` in ``[angle0, angle1]``, in the plane ``z = C_z``.
+
+    The curve of :func:`circular_arc` with the axes ``(1, 0, 0)`` and ``(0, 1, 0)``,
+    the same numbers, with no axes to make orthonormal (IGES 100 arcs lie so in
+    their definition space).
+
+    Parameters
+    ----------
+    center : (3,) float, mm
+    radius : float, mm
+    angle0, angle1 : float, rad
+        ``angle0 < angle1 <= angle0 + 2 pi``.
+    """
+    c = _vector(center, "circular_arc_xy (center)", (3,))
+    r = _number(radius, "circular_arc_xy (radius)", positive=True)
+    knots, unit, weights = _unit_arc(*_sweep(angle0, angle1, "circular_arc_xy"))
+    ctrl = np.empty((unit.shape[0], 3))
+    ctrl[:, :2] = c[:2] + r * unit
+    ctrl[:, 2] = c[2]
+    return NurbsCurve(2, knots, ctrl, weights)
 
 
 def ellipse_arc(
