@@ -18,6 +18,7 @@ carry the same ``[R | T]`` placement and are read the same way.
 
 from __future__ import annotations
 
+import math
 import warnings
 from typing import TYPE_CHECKING
 
@@ -35,6 +36,11 @@ TRANSFORM_FORMS = (0, 1, 10, 11, 12)
 
 #: Largest deviation of ``R^T R`` from the identity accepted silently for forms 0 and 1.
 _ORTHONORMAL_TOLERANCE = 1e-6
+
+#: The twelve parameters of the identity ``[I | 0]``, row by row: what defaulted ones read as.
+_IDENTITY_ROWS = (1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0)
+_IDENTITY_3 = np.eye(3)
+_IDENTITY_3.setflags(write=False)
 
 
 def matrix_of_124(iges: IgesFile, de: int) -> np.ndarray:
@@ -78,25 +84,29 @@ def matrix_of_124(iges: IgesFile, de: int) -> np.ndarray:
     values = iges.parameters.get(de, ())
     if len(values) < 12:
         raise iges.error(f"transformation matrix needs 12 parameters, got {len(values)}", entity=de)
-    identity = (1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0)
     raw = []
     for k in range(12):
         value = values[k]
         if value is None:
-            raw.append(identity[k])
+            raw.append(_IDENTITY_ROWS[k])
         elif isinstance(value, (int, float)) and not isinstance(value, bool):
             raw.append(float(value))
         else:
             raise iges.error(f"transformation matrix parameter {k + 1}: expected a number, got {value!r}", entity=de)
-    matrix = np.eye(4)
-    matrix[:3, :] = np.asarray(raw, dtype=float).reshape(3, 4)
-    if not np.all(np.isfinite(matrix)):
+    if not all(map(math.isfinite, raw)):
         raise iges.error("transformation matrix has non-finite entries", entity=de)
+    matrix = np.array([*raw, 0.0, 0.0, 0.0, 1.0]).reshape(4, 4)
     if entry.form in (0, 1):
         rot = matrix[:3, :3]
-        deviation = float(np.abs(rot.T @ rot - np.eye(3)).max())
-        det = float(np.linalg.det(rot))
+        deviation = float(np.abs(rot.T @ rot - _IDENTITY_3).max())
         expected_sign = 1.0 if entry.form == 0 else -1.0
+        if deviation <= _ORTHONORMAL_TOLERANCE:
+            # |det R| is then within 1e-5 of 1, and the triple product of the rows has its sign
+            r11, r12, r13, _, r21, r22, r23, _, r31, r32, r33, _ = raw
+            triple = r11 * (r22 * r33 - r23 * r32) - r12 * (r21 * r33 - r23 * r31) + r13 * (r21 * r32 - r22 * r31)
+            if triple * expected_sign > 0:
+                return matrix
+        det = float(np.linalg.det(rot))
         if deviation > _ORTHONORMAL_TOLERANCE or det * expected_sign <= 0:
             warnings.warn(
                 f"{iges.path}: transformation matrix DE {de} (form {entry.form}) is not "
