@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass
+from functools import cached_property
 from typing import TYPE_CHECKING, Callable
 
 import numpy as np
@@ -115,7 +116,7 @@ class EntityParameters:
     iges: IgesFile
     de: int
 
-    @property
+    @cached_property
     def values(self) -> tuple:
         """The raw parameter values after the entity type number."""
         return self.iges.parameters.get(self.de, ())
@@ -187,6 +188,36 @@ class EntityParameters:
             raise self._error(f"non-finite values among {name}")
         return arr
 
+    def real_runs(self, start: int, runs: tuple[tuple[int, str], ...]) -> np.ndarray:
+        """Consecutive runs of reals from ``start`` as one array, converted in one step.
+
+        Parameters
+        ----------
+        start : int
+        runs : tuple of (int, str)
+            ``(count, name)`` of each run, in order.
+
+        Returns
+        -------
+        (total,) float
+            The runs end to end.  Where the values do not convert in one step they
+            are read run by run with :meth:`reals`, whose errors name the run.
+        """
+        total = sum(count for count, _ in runs)
+        vals = self.values
+        if start + total <= len(vals):
+            try:
+                arr = np.array(vals[start : start + total], dtype=float)
+            except (TypeError, ValueError, OverflowError):
+                arr = None
+            if arr is not None and np.isfinite(arr).all():
+                return arr
+        parts = []
+        for count, name in runs:
+            parts.append(self.reals(start, count, name))
+            start += count
+        return np.concatenate(parts)
+
 
 def _affine_map(t0: float, t1: float, s0: float, s1: float) -> Callable[[np.ndarray], np.ndarray]:
     scale = (s1 - s0) / (t1 - t0)
@@ -239,7 +270,7 @@ def decode_curve(iges: IgesFile, de: int, *, parametric: bool = False) -> list[N
     pieces = decode_iges_curve(iges, de).pieces
     if not parametric:
         return list(pieces)
-    return [NurbsCurve(c.degree, c.knots, c.control_points[:, :2], c.weights) for c in pieces]
+    return [c.with_control_points(c.control_points[:, :2]) for c in pieces]
 
 
 def decode_iges_curve(iges: IgesFile, de: int) -> IgesCurve:
@@ -367,7 +398,7 @@ def _decode_entity(iges: IgesFile, de: int, stack: tuple[int, ...]) -> IgesCurve
     if entry.entity_type != 124 and not entry.transform:
         return local  # no transform pointer: the identity (entity_transform's own shortcut)
     matrix = entity_transform(iges, de)
-    if np.array_equal(matrix, _IDENTITY):
+    if (matrix == _IDENTITY).all():
         return local
     moved = tuple(_transformed(c, matrix) for c in local.pieces)
     return IgesCurve(de, t, moved, local.breaks, local.maps)
@@ -380,14 +411,13 @@ _LINE_KNOTS.setflags(write=False)
 
 
 def _transformed(curve: NurbsCurve, matrix: np.ndarray) -> NurbsCurve:
-    return NurbsCurve(curve.degree, curve.knots, apply_transform(matrix, curve.control_points), curve.weights)
+    return curve.with_control_points(apply_transform(matrix, curve.control_points))
 
 
 def _as3d(curve: NurbsCurve) -> NurbsCurve:
     if curve.dim == 3:
         return curve
-    ctrl = np.column_stack([curve.control_points, np.zeros(curve.control_points.shape[0])])
-    return NurbsCurve(curve.degree, curve.knots, ctrl, curve.weights)
+    return curve.with_control_points(np.column_stack([curve.control_points, np.zeros(curve.control_points.shape[0])]))
 
 
 def _decode_arc(iges: IgesFile, de: int, stack: tuple[int, ...]) -> IgesCurve:
@@ -415,9 +445,7 @@ def _decode_arc(iges: IgesFile, de: int, stack: tuple[int, ...]) -> IgesCurve:
         sweep = (a1 - a0) % (2.0 * np.pi)
         if sweep <= _CLOSED_RTOL:
             sweep = 2.0 * np.pi
-    center = np.array([x1, y1, zt])
-    x_axis, y_axis = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
-    curve = conversion.circular_arc(center, x_axis, y_axis, radius, a0, a0 + sweep)
+    curve = conversion.circular_arc_xy(np.array([x1, y1, zt]), radius, a0, a0 + sweep)
 
     def to_nurbs(t: np.ndarray) -> np.ndarray:
         # angles inside [a0, a0 + sweep] (start angle in [0, 2 pi) as the IGES
@@ -601,17 +629,20 @@ def _decode_bspline(iges: IgesFile, de: int, stack: tuple[int, ...]) -> IgesCurv
         raise iges.error(f"B-spline curve needs K >= M, got K = {k}, M = {m}", entity=de)
     polynomial = p.integer(4, "PROP3", 0) == 1
     n_knots = k + m + 2
-    knots = p.reals(6, n_knots, "knots")
-    weights = p.reals(6 + n_knots, k + 1, "weights")
-    ctrl = p.reals(7 + n_knots + k, 3 * (k + 1), "control points").reshape(k + 1, 3)
+    data = p.real_runs(6, ((n_knots, "knots"), (k + 1, "weights"), (3 * (k + 1), "control points")))
+    knots, weights = data[:n_knots], data[n_knots : n_knots + k + 1]
+    ctrl = data[n_knots + k + 1 :].reshape(k + 1, 3)
     base = 7 + n_knots + 4 * k + 3
-    if (knots[1:] < knots[:-1]).any():
-        raise iges.error("B-spline curve knots decrease", entity=de)
     if polynomial:
         weights = np.ones(k + 1)
-    elif (weights <= 0).any():
-        raise iges.error("B-spline curve has non-positive weights (PROP3 = 0)", entity=de)
-    curve = NurbsCurve(m, knots, ctrl, weights)
+    try:
+        curve = NurbsCurve(m, knots, ctrl, weights)
+    except GeometryError:  # it checks knot order and weights too; these errors say it in IGES terms
+        if (knots[1:] < knots[:-1]).any():
+            raise iges.error("B-spline curve knots decrease", entity=de) from None
+        if (weights <= 0).any():
+            raise iges.error("B-spline curve has non-positive weights (PROP3 = 0)", entity=de) from None
+        raise
     lo, hi = curve.domain
     v0 = p.real(base, "V0", lo)
     v1 = p.real(base + 1, "V1", hi)
