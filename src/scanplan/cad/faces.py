@@ -809,7 +809,7 @@ def _build_face(iges: IgesFile, ref: FaceRef, tolerance: float) -> FaceGeometry:
     holes_n = [uv_map(h) for h in holes]
     domain = TrimmedDomain(outer_n, tuple(holes_n), tolerance_mm=tolerance)
     m = ref.transform @ placement
-    if not np.allclose(m, np.eye(4)):
+    if not np.all(np.abs(m - np.eye(4)) <= 1e-8 + 1e-5 * np.eye(4)):  # np.allclose(m, np.eye(4)), fewer calls
         surface = surface.transformed(m)
     sense = ref.sense if np.linalg.det(m[:3, :3]) > 0 else -ref.sense
     return FaceGeometry(surface, domain, sdef.entity_type, surf_de, sense)

@@ -283,6 +283,8 @@ def _full_period_if_degenerate(outer: np.ndarray, sdef) -> np.ndarray:
     around it, or encloses no area. The face is then the whole period between the
     loop's extremes in the other direction.
     """
+    if not (sdef.period_u or sdef.period_v):
+        return outer
     lo = outer.min(axis=0)
     hi = outer.max(axis=0)
     span = hi - lo

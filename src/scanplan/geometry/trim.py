@@ -135,11 +135,15 @@ def _clean_loop(loop: np.ndarray, what: str) -> np.ndarray:
     # drop consecutive vertices closer than 1e-10 of the loop's extent, and the closing repeat
     eps = 1e-10 * (float(np.ptp(loop, axis=0).max()) if loop.size else 0.0)
     steps = np.abs(np.diff(loop, axis=0)).max(axis=1) if loop.shape[0] > 1 else np.zeros(0)
-    if np.any(steps <= eps):  # compare each vertex with the last one kept
+    near = steps <= eps
+    if np.any(near):  # compare each vertex with the last one kept
         keep = np.ones(loop.shape[0], dtype=bool)
         last = 0
+        near = near.tolist()
         for i in range(1, loop.shape[0]):
-            if np.abs(loop[i] - loop[last]).max() <= eps:
+            if last == i - 1 and not near[last]:
+                last = i  # the step from the kept predecessor is the comparison
+            elif np.abs(loop[i] - loop[last]).max() <= eps:
                 keep[i] = False
             else:
                 last = i
