@@ -25,15 +25,20 @@ class _Piece:
     uv: np.ndarray  # (k, 2)
 
 
-def _distances(points: np.ndarray, to: np.ndarray) -> np.ndarray:
-    """Euclidean distances of points ``(..., 3)`` to one point, as :func:`np.linalg.norm` over the last axis."""
-    return np.sqrt(np.add.reduce(np.square(points - to), axis=-1))
-
-
 def _gap(a: np.ndarray, b: np.ndarray) -> float:
     """The distance of two points, as :func:`np.linalg.norm` of their difference gives it."""
     d = a - b
     return math.sqrt(d.dot(d))
+
+
+def _least(values: list[float]) -> float:
+    """The least of values as ``np.min`` finds it: NaN where one is NaN."""
+    return math.nan if any(math.isnan(v) for v in values) else min(values)
+
+
+def _nan_first(value: float) -> tuple[bool, float]:
+    """A sort key that puts NaN before all numbers, as ``np.argmin`` takes it."""
+    return (not math.isnan(value), value)
 
 
 def _chain(pieces: list[_Piece], join_tol: float) -> _Piece:
@@ -47,22 +52,26 @@ def _chain(pieces: list[_Piece], join_tol: float) -> _Piece:
     pieces = [pc for pc in pieces if pc.xyz.shape[0] >= 2]
     if not pieces:
         raise GeometryError("a boundary loop with no curves")
-    ends = np.array([[pc.xyz[0], pc.xyz[-1]] for pc in pieces])  # (n, 2, 3): start and stop of each piece
+    ends = np.array([[pc.xyz[0], pc.xyz[-1]] for pc in pieces]).reshape(-1, 3)  # start and stop of each piece
+    # every end's distance to every end (the norm of their difference, summed in order), for the choices below
+    dist = np.sqrt(np.add.reduce(np.square(ends[:, None, :] - ends[None, :, :]), axis=-1)).tolist()
     first = pieces[0]
     rest = list(range(1, len(pieces)))
     if rest:
         # orient the first piece so that its end leads on to the nearest other piece
-        others = ends[1:].reshape(-1, 3)
-        if _distances(others, first.xyz[0]).min() < _distances(others, first.xyz[-1]).min():
+        if _least(dist[0][2:]) < _least(dist[1][2:]):
             first = _Piece(first.xyz[::-1], first.uv[::-1])
     xyz = [first.xyz]
     uv = [first.uv]
     end = first.xyz[-1]
+    at = dist[1] if first is pieces[0] else dist[0]  # distances from the loop's current end
     while rest:
-        d = _distances(ends[rest], end)  # (r, 2): to the starts and to the stops
-        k = int(np.argmin(np.minimum(d[:, 0], d[:, 1])))
-        pc = pieces[rest.pop(k)]
-        if d[k, 1] < d[k, 0]:
+        # the first piece with the nearest end, as np.argmin of the ends' np.minimum
+        k = min(range(len(rest)), key=lambda r: _nan_first(_least(at[2 * rest[r] : 2 * rest[r] + 2])))
+        j = rest.pop(k)
+        pc = pieces[j]
+        reverse = at[2 * j + 1] < at[2 * j]
+        if reverse:
             pc = _Piece(pc.xyz[::-1], pc.uv[::-1])
         if _gap(pc.xyz[0], end) <= join_tol:
             xyz.append(pc.xyz[1:])
@@ -71,6 +80,7 @@ def _chain(pieces: list[_Piece], join_tol: float) -> _Piece:
             xyz.append(pc.xyz)
             uv.append(pc.uv)
         end = pc.xyz[-1]
+        at = dist[2 * j] if reverse else dist[2 * j + 1]
     xyz_all = np.concatenate(xyz)
     uv_all = np.concatenate(uv)
     if xyz_all.shape[0] > 2 and _gap(xyz_all[-1], xyz_all[0]) <= join_tol:
