@@ -98,11 +98,11 @@ class NurbsCurve:
         least, largest = np.minimum.reduce(weights, initial=np.inf), np.maximum.reduce(weights, initial=0.0)
         if not (0.0 < least and largest < np.inf and np.isfinite(ctrl).all()):
             raise GeometryError("NurbsCurve: control points must be finite and weights positive")
-        _check_knots(knots, int(self.degree), ctrl.shape[0], "NurbsCurve")
-        for name, arr in (("knots", knots), ("control_points", ctrl), ("weights", weights)):
+        degree = int(self.degree)
+        _check_knots(knots, degree, ctrl.shape[0], "NurbsCurve")
+        for arr in (knots, ctrl, weights):
             arr.setflags(write=False)
-            object.__setattr__(self, name, arr)
-        object.__setattr__(self, "degree", int(self.degree))
+        self.__dict__.update(degree=degree, knots=knots, control_points=ctrl, weights=weights)  # frozen
 
     @property
     def dim(self) -> int:
