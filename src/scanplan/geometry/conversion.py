@@ -154,8 +154,10 @@ def arc_segment_count(sweep: float) -> int:
     return min(4, max(1, math.ceil(sweep / (0.5 * np.pi) - _ANGLE_TOL * 4)))
 
 
-#: Per segment count ``n``: where :func:`_unit_arc` takes its knots from its angles (the
-#: segment ends, the first and last three times, the inner ones twice).
+#: Per segment count ``n`` of :func:`_unit_arc`: the angles' steps from the start in segments
+#: (ends at even places, middles at odd ones), and the places of the knots among the angles
+#: (the segment ends, the first and last three times, the inner ones twice).
+_ARC_STEPS = {n: 0.5 * np.arange(2 * n + 1) for n in range(1, 5)}
 _ARC_KNOT_PLACES = {n: np.repeat(2 * np.arange(n + 1), [3] + [2] * (n - 1) + [3]) for n in range(1, 5)}
 
 
@@ -163,8 +165,7 @@ def _unit_arc(a0: float, a1: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     """A7.1 on the unit circle: knots (angles), 2-D control points and weights."""
     n = arc_segment_count(a1 - a0)
     delta = (a1 - a0) / n
-    # the segment ends a0 + k delta at even places, their middles a0 + (k + 1/2) delta at odd ones
-    angles = a0 + delta * (0.5 * np.arange(2 * n + 1))
+    angles = a0 + delta * _ARC_STEPS[n]  # the ends a0 + k delta and the middles a0 + (k + 1/2) delta
     angles[-1] = a1
     half = np.cos(0.5 * delta)
     ctrl = np.empty((2 * n + 1, 2))
