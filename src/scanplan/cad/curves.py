@@ -484,10 +484,10 @@ def _decode_composite(iges: IgesFile, de: int, stack: tuple[int, ...]) -> IgesCu
         if not sub.pieces:
             continue
         if maps is not None and sub.parametrized:
-            b = np.asarray(sub.breaks, dtype=float)
+            b = sub.breaks.tolist()
             shift = (breaks[-1] if breaks else b[0]) - b[0]
-            breaks.extend((b[1:] if breaks else b) + shift)
-            maps.extend(_shifted(f, shift) for f in sub.maps)
+            breaks.extend([x + shift for x in (b[1:] if breaks else b)])
+            maps.extend([_shifted(f, shift) for f in sub.maps])
         else:
             maps = None
         pieces.extend(sub.pieces)
@@ -554,17 +554,17 @@ def _decode_line(iges: IgesFile, de: int, stack: tuple[int, ...]) -> IgesCurve:
     """
     entry = iges.entries[de]
     p = EntityParameters(iges, de)
-    p1, p2 = p.reals(0, 3, "X1 Y1 Z1"), p.reals(3, 3, "X2 Y2 Z2")
+    ends = p.real_runs(0, ((3, "X1 Y1 Z1"), (3, "X2 Y2 Z2"))).reshape(2, 3)
     if entry.form in (1, 2):
         kind = "semi-bounded" if entry.form == 1 else "unbounded"
         warnings.warn(f"{iges.path}: line DE {de} is {kind} (form {entry.form}); skipped", IgesWarning, stacklevel=4)
         return IgesCurve(de, 110, ())
     if entry.form != 0:
         raise _not_supported(iges, de, f"line form {entry.form} (expected 0, 1 or 2)")
-    if (p1 == p2).all():
+    if (ends[0] == ends[1]).all():
         raise iges.error("line has coincident end points", entity=de)
-    # conversion.line_segment without its checks: reals() gave two finite 3-vectors
-    curve = NurbsCurve(1, _LINE_KNOTS, np.stack([p1, p2]), np.ones(2))
+    # conversion.line_segment without its checks: real_runs() gave two finite 3-vectors
+    curve = NurbsCurve(1, _LINE_KNOTS, ends, np.ones(2))
     s0, s1 = 0.0, 1.0
     return IgesCurve(de, 110, (curve,), np.array([0.0, 1.0]), (_affine_map(0.0, 1.0, s0, s1),))
 
