@@ -26,22 +26,21 @@ from scanplan.geometry.nurbs import (
 __all__ = ["SurfaceSet"]
 
 
-def _knot_layout(knot_vectors: list[np.ndarray], degree: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _knot_layout(
+    knot_vectors: list[np.ndarray], limits: list[tuple]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Concatenated knots, their (surface, knot) keys, each vector's offset, and span limits per vector.
 
     The keys are complex numbers ``surface + 1j * knot``, which sort as the pairs do,
     so that one ``searchsorted`` finds the knot span (A2.1) of every parameter in
-    its own surface's vector.  Limits are first and last non-empty span and the
-    domain ``[U[p], U[n]]``.
+    its own surface's vector.  ``limits`` are each vector's first and last non-empty
+    span and domain ``[U[p], U[n]]`` (the surfaces' :func:`~scanplan.geometry.nurbs._span_limits`,
+    kept with them), returned as one array.
     """
     knots = np.concatenate(knot_vectors)
-    keys = np.repeat(np.arange(len(knot_vectors), dtype=float), [k.size for k in knot_vectors]) + 1j * knots
-    start = np.cumsum([0] + [k.size for k in knot_vectors])[:-1]
-    limits = []
-    for k in knot_vectors:
-        n = k.size - degree - 1
-        nonempty = np.flatnonzero(k[degree:n] < k[degree + 1 : n + 1]) + degree
-        limits.append((nonempty[0], nonempty[-1], k[degree], k[n]))
+    sizes = [k.size for k in knot_vectors]
+    keys = np.repeat(np.arange(len(knot_vectors), dtype=float), sizes) + 1j * knots
+    start = np.cumsum([0] + sizes)[:-1]
     return knots, keys, start, np.array(limits, dtype=float)
 
 
@@ -77,8 +76,8 @@ class SurfaceSet:
         for p, q in sorted({(int(a), int(b)) for a, b in degrees}):
             members = np.flatnonzero((degrees[:, 0] == p) & (degrees[:, 1] == q))
             surfaces = [self.surfaces[i] for i in members]
-            layout_u = _knot_layout([s.knots_u for s in surfaces], p)
-            layout_v = _knot_layout([s.knots_v for s in surfaces], q)
+            layout_u = _knot_layout([s.knots_u for s in surfaces], [s._limits[0] for s in surfaces])
+            layout_v = _knot_layout([s.knots_v for s in surfaces], [s._limits[1] for s in surfaces])
             columns = np.concatenate([s._pw_columns for s in surfaces], axis=1)  # (4, total n_u n_v)
             ctrl_start = np.cumsum([0] + [s.weights.size for s in surfaces])[:-1]
             n_v = np.array([s.weights.shape[1] for s in surfaces])
