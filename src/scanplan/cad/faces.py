@@ -39,7 +39,7 @@ from scanplan.cad.trim_domains import (
     _unwrap,
 )
 from scanplan.errors import GeometryError, IgesError, ScanplanError
-from scanplan.geometry.curve_sets import CurveSet
+from scanplan.geometry.curve_sets import CurveSet, curve_breaks
 from scanplan.geometry.discretize import adaptive_samples_many
 from scanplan.geometry.nurbs import NurbsCurve, NurbsSurface
 from scanplan.geometry.trim import TrimmedDomain
@@ -71,12 +71,6 @@ class FaceGeometry:
     sense: int
 
 
-def _breaks(c: NurbsCurve) -> np.ndarray:
-    """The domain ends and the knots inside: parameters every polyline of ``c`` keeps."""
-    t0, t1 = c.domain
-    return np.concatenate([[t0], c.knots[(c.knots > t0) & (c.knots < t1)], [t1]])
-
-
 def _by_curve(curves: CurveSet, t: np.ndarray, owner: np.ndarray, dim: int) -> np.ndarray:
     """Points ``curves[owner[i]](t[i])`` (first ``dim`` coordinates), one evaluation per degree."""
     return curves.points(owner, t)[:, :dim]
@@ -92,7 +86,7 @@ def _discretize_model_curve(curves: list[NurbsCurve], tolerance: float) -> list[
     dim = dims.pop()
     batch = CurveSet(tuple(curves))
     return adaptive_samples_many(
-        lambda s, owner: _by_curve(batch, s, owner, dim), [_breaks(c) for c in curves], tolerance
+        lambda s, owner: _by_curve(batch, s, owner, dim), curve_breaks(curves), tolerance
     )[1]
 
 
@@ -368,7 +362,7 @@ def _discretize_parameter_curve(curves: list[NurbsCurve], sdef, tolerance: float
     def to_model(s, owner):
         return sdef.points(sdef.from_iges_parameters(_by_curve(batch, s, owner, 2)))
 
-    ts, xyz = adaptive_samples_many(to_model, [_breaks(c) for c in curves], tolerance)
+    ts, xyz = adaptive_samples_many(to_model, curve_breaks(curves), tolerance)
     # the final parameters of all curves in one evaluation (each is mapped on its own)
     owner = np.repeat(np.arange(len(curves)), [t.size for t in ts])
     uv = sdef.from_iges_parameters(_by_curve(batch, np.concatenate(ts), owner, 2))
@@ -479,7 +473,7 @@ def _param_pieces_ahead(iges: IgesFile, requests: list[tuple[int, object]], tole
         return surfaces.derivatives(face_of[owner], uv[:, 0], uv[:, 1], 0)[:, 0, 0]
 
     try:
-        ts, xyz = adaptive_samples_many(to_model, [_breaks(c) for c in flat], tolerance)
+        ts, xyz = adaptive_samples_many(to_model, curve_breaks(flat), tolerance)
     except GeometryError:
         return
     owner = np.repeat(np.arange(len(flat)), [t.size for t in ts])

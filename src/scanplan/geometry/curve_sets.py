@@ -16,7 +16,7 @@ import numpy as np
 from scanplan.errors import GeometryError
 from scanplan.geometry.nurbs import NurbsCurve, _basis_values, _params
 
-__all__ = ["CurveSet", "curve_points_many"]
+__all__ = ["CurveSet", "curve_breaks", "curve_points_many"]
 
 
 def curve_points_many(curves: list[NurbsCurve], index: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -38,6 +38,26 @@ def curve_points_many(curves: list[NurbsCurve], index: np.ndarray, t: np.ndarray
     points : (m, dim) float
     """
     return CurveSet(tuple(curves)).points(index, t)
+
+
+def curve_breaks(curves: list[NurbsCurve]) -> list[np.ndarray]:
+    """Per curve, its domain ends and the knots strictly inside (repeats kept): the parameters
+    every polyline of the curve keeps, (b_i,) float each, found for all curves in one pass."""
+    if not curves:
+        return []
+    sizes = np.array([c.knots.size for c in curves])
+    knots = np.concatenate([c.knots for c in curves])
+    end = np.cumsum(sizes)
+    start = end - sizes
+    degrees = np.array([c.degree for c in curves])
+    t0, t1 = knots[start + degrees], knots[end - degrees - 1]  # U[p] and U[n]
+    owner = np.repeat(np.arange(len(curves)), sizes)
+    keep = (knots > t0[owner]) & (knots < t1[owner])
+    # the first and last knot of each vector (never inside) make room for its domain ends
+    values = knots.copy()
+    values[start], values[end - 1] = t0, t1
+    keep[start] = keep[end - 1] = True
+    return np.split(values[keep], np.cumsum(np.bincount(owner[keep], minlength=len(curves)))[:-1])
 
 
 def _span_limits_many(knots: np.ndarray, start: np.ndarray, degree: int) -> np.ndarray:
