@@ -268,25 +268,26 @@ def circular_arc(
 
 
 def circular_arc_xy(center: np.ndarray, radius: float, angle0: float, angle1: float) -> NurbsCurve:
-    """Circular arc ``C + r (cos a, sin a, 0)``, ``a`` in ``[angle0, angle1]``, in the plane ``z = C_z``.
+    """:func:`circular_arc` about the first two coordinate axes: ``C + r (cos a e_1 + sin a e_2)``.
 
-    The curve of :func:`circular_arc` with the axes ``(1, 0, 0)`` and ``(0, 1, 0)``,
-    the same numbers, with no axes to make orthonormal (IGES 100 arcs lie so in
-    their definition space).
+    The same curve, bit for bit, and the same errors as ``circular_arc(center,
+    e_1, e_2, radius, angle0, angle1)``, without making fixed axes orthonormal
+    (IGES 100 arcs lie so in their definition space).
 
     Parameters
     ----------
-    center : (3,) float, mm
+    center : (dim,) float, mm
+        Dim 2 or 3 (the arc in the plane ``z = C_z``).
     radius : float, mm
     angle0, angle1 : float, rad
         ``angle0 < angle1 <= angle0 + 2 pi``.
     """
-    c = _vector(center, "circular_arc_xy (center)", (3,))
-    r = _number(radius, "circular_arc_xy (radius)", positive=True)
-    knots, unit, weights = _unit_arc(*_sweep(angle0, angle1, "circular_arc_xy"))
-    ctrl = np.empty((unit.shape[0], 3))
+    r = _number(radius, "circular_arc (radius)", positive=True)
+    c = _vector(center, "circular_arc (center)")
+    knots, unit, weights = _unit_arc(*_sweep(angle0, angle1, "circular_arc"))
+    ctrl = np.empty((unit.shape[0], c.size))
     ctrl[:, :2] = c[:2] + r * unit
-    ctrl[:, 2] = c[2]
+    ctrl[:, 2:] = c[2:]
     return NurbsCurve(2, knots, ctrl, weights)
 
 
