@@ -334,6 +334,20 @@ def test_reflection_matrix_with_wrong_form_warns():
         np.testing.assert_allclose(decode_point(iges, 7), [0.0, 0.0, -1.0])
 
 
+def test_rotation_matrix_warnings_give_the_deviation_and_determinant():
+    p, m = _rotation([1.0, 2.0, 0.5], 0.8, np.array([1.0, 2.0, 3.0]))
+    nearly = tuple(x * (1 + 1e-8) for x in p)  # orthonormal within the tolerance, det R > 0
+    doubled = tuple(2.0 * x if i % 4 != 3 else x for i, x in enumerate(p))
+    iges = make_iges({1: (124, nearly, 0), 3: (124, nearly, 1), 5: (124, doubled, 0)})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        np.testing.assert_allclose(entity_transform(iges, 1), m, atol=1e-7)
+    with pytest.warns(UserWarning, match=r"form 1\) is not a reflection \(\|R\^T R - I\| = 2e-08, det R = 1\)"):
+        entity_transform(iges, 3)
+    with pytest.warns(UserWarning, match=r"not a rotation \(\|R\^T R - I\| = 3, det R = 8\)"):
+        entity_transform(iges, 5)
+
+
 def test_composite_concatenates_constituents_with_their_transforms():
     p1, m1 = _rotation([0.0, 0.0, 1.0], 0.5 * np.pi, np.array([0.0, 0.0, 0.0]))
     p2, m2 = _rotation([0.0, 0.0, 1.0], 0.0, np.array([0.0, 0.0, 10.0]))
@@ -438,6 +452,41 @@ def test_bspline_range_is_extracted_exactly_and_weights_checked():
     np.testing.assert_allclose(curve_points(curve, t), np.array([ref.evaluate_single(float(x)) for x in t]), atol=1e-12)
     with pytest.raises(IgesError, match="non-positive weights"):
         decode_curve(iges, 3)
+
+
+def test_bspline_data_errors_name_the_run_and_the_parameter():
+    k, m = 3, 2
+    knots = [0.0, 0.0, 0.0, 0.5, 1.0, 1.0, 1.0]
+    head, weights, ctrl = (k, m, 0, 0, 0, 0), [1.0, 0.5, 2.0, 1.0], list(np.arange(12.0))
+    tail = [0.0, 1.0, 0.0, 0.0, 1.0]
+
+    def message(knots=knots, weights=weights, ctrl=ctrl, tail=tail):
+        iges = make_iges({1: (126, (*head, *knots, *weights, *ctrl, *tail))})
+        with pytest.raises(IgesError) as info:
+            decode_curve(iges, 1)
+        return str(info.value)
+
+    assert "parameter 15 (weights): expected a number, got 'w'" in message(weights=[1.0, "w", 2.0, 1.0])
+    assert "parameter 9 (knots): expected a number, got 'k'" in message(knots=[*knots[:2], "k", *knots[3:]])
+    assert "non-finite values among knots" in message(knots=[*knots[:2], None, *knots[3:]])
+    assert "non-finite values among control points" in message(ctrl=[*ctrl[:5], np.inf, *ctrl[6:]])
+    assert "non-finite values among knots" in message(knots=[*knots[:3], np.nan, *knots[4:]], weights=[1.0, "w", 1, 1])
+    assert "expected 12 values of control points from parameter 18" in message(ctrl=ctrl[:7], tail=[])
+    assert "B-spline curve knots decrease" in message(knots=[*knots[:3], 0.7, 0.6, *knots[5:]], weights=[1, -1, 1, 1])
+    assert "non-positive weights" in message(weights=[1.0, 0.0, 1.0, 1.0])
+    assert "NurbsCurve: empty parameter range" in message(knots=[0.0] * 7)
+
+
+def test_line_end_point_errors_name_the_point():
+    for params, text in (
+        ((0.0, 0.0, 0.0, 1.0, "x", 0.0), "parameter 5 (X2 Y2 Z2): expected a number, got 'x'"),
+        ((0.0, np.nan, 0.0, 1.0, 0.0, 0.0), "non-finite values among X1 Y1 Z1"),
+        ((0.0, 0.0, 0.0, 1.0), "expected 3 values of X2 Y2 Z2 from parameter 4"),
+        ((1.0, 2.0, 3.0, 1.0, 2.0, 3.0), "line has coincident end points"),
+    ):
+        with pytest.raises(IgesError) as info:
+            decode_curve(make_iges({1: (110, params)}), 1)
+        assert text in str(info.value)
 
 
 def test_unsupported_types_name_the_entity():

@@ -111,6 +111,25 @@ def test_circular_arc_in_parameter_space_and_bad_input():
         cv.circular_arc([0, 0, 0], [1, 0, 0], [0, 1, 0], -1.0, 0.0, 1.0)
 
 
+@pytest.mark.parametrize("sweep", [1e-3, 0.5 * np.pi, 2.0, np.pi, 4.0, 1.5 * np.pi, 2.0 * np.pi])
+def test_circular_arc_about_the_coordinate_axes_is_circular_arc_bit_for_bit(sweep):
+    rng = np.random.default_rng(int(sweep * 1000))
+    for dim in (2, 3):
+        center = rng.normal(size=dim) * 50.0
+        a0 = float(rng.uniform(0.0, 2.0 * np.pi))
+        e1, e2 = np.eye(dim)[0], np.eye(dim)[1]
+        ref = cv.circular_arc(center, e1, e2, 3.5, a0, a0 + sweep)
+        arc = cv.circular_arc_xy(center, 3.5, a0, a0 + sweep)
+        for name in ("knots", "control_points", "weights"):
+            np.testing.assert_array_equal(getattr(arc, name), getattr(ref, name))
+    for args in (([0.0, 0.0, np.inf], 1.0, 0.0, 1.0), ([0.0, 0.0], 0.0, 0.0, 1.0), ([0.0, 0.0], 1.0, 0.0, 7.0)):
+        with pytest.raises(GeometryError) as expected:
+            cv.circular_arc(args[0], np.eye(len(args[0]))[0], np.eye(len(args[0]))[1], *args[1:])
+        with pytest.raises(GeometryError) as got:
+            cv.circular_arc_xy(*args)
+        assert str(got.value) == str(expected.value)
+
+
 def test_ellipse_arc_satisfies_the_ellipse_equation():
     x, y, _ = tilted_frame()
     centre, a, b = np.array([1.0, 2.0, 3.0]), 7.0, 2.5

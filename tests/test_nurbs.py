@@ -350,6 +350,45 @@ def test_affine_transform_commutes_with_evaluation(seed):
     np.testing.assert_array_equal(s.transformed(mat).weights, s.weights)
 
 
+def test_curve_checks_name_the_bad_part():
+    knots, ctrl, w = np.array([0.0, 0.0, 0.0, 0.5, 1.0, 1.0, 1.0]), np.zeros((4, 3)), np.ones(4)
+    for bad_w in ([1.0, 0.0, 1.0, 1.0], [1.0, np.nan, 1.0, 1.0], [1.0, np.inf, 1.0, 1.0], [-1.0, 1.0, 1.0, 1.0]):
+        with pytest.raises(GeometryError, match="finite and weights positive"):
+            NurbsCurve(2, knots, ctrl, bad_w)
+    for bad in (np.nan, np.inf, -np.inf):
+        for at in (0, 3, 6):
+            k = knots.copy()
+            k[at] = bad
+            with pytest.raises(GeometryError, match="finite and non-decreasing"):
+                NurbsCurve(2, k, ctrl, w)
+        c = ctrl.copy()
+        c[2, 1] = bad
+        with pytest.raises(GeometryError, match="finite and weights positive"):
+            NurbsCurve(2, knots, c, w)
+    with pytest.raises(GeometryError, match="finite and non-decreasing"):
+        NurbsCurve(2, knots[[0, 1, 2, 4, 3, 5, 6]], ctrl, w)
+    with pytest.raises(GeometryError, match="empty parameter range"):
+        NurbsCurve(1, [0.0, 1.0], np.zeros((0, 3)), np.zeros(0))
+
+
+def test_with_control_points_keeps_knots_and_weights_and_checks_the_points():
+    rng = np.random.default_rng(7)
+    c = random_curve(rng, 3, 5)
+    flat = c.with_control_points(c.control_points[:, :2])
+    assert flat.knots is c.knots and flat.weights is c.weights and flat.degree == c.degree
+    assert flat.dim == 2 and not flat.control_points.flags.writeable
+    t = np.linspace(*c.domain, 9)
+    full = NurbsCurve(c.degree, c.knots, c.control_points[:, :2], c.weights)
+    np.testing.assert_array_equal(flat.points(t), full.points(t))
+    bad = c.control_points.copy()
+    bad[1, 0] = np.inf
+    with pytest.raises(GeometryError, match="finite"):
+        c.with_control_points(bad)
+    n = c.control_points.shape[0]
+    with pytest.raises(GeometryError, match=rf"\({n}, 2\) or \({n}, 3\)"):
+        c.with_control_points(c.control_points[:-1])
+
+
 def test_transformed_rejects_projective_matrix():
     s = sphere(1.0)
     bad = np.eye(4)
