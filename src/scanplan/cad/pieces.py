@@ -53,24 +53,32 @@ def _chain(pieces: list[_Piece], join_tol: float) -> _Piece:
     if not pieces:
         raise GeometryError("a boundary loop with no curves")
     ends = np.array([[pc.xyz[0], pc.xyz[-1]] for pc in pieces]).reshape(-1, 3)  # start and stop of each piece
-    # every end's distance to every end (the norm of their difference, summed in order), for the choices below
-    dist = np.sqrt(np.add.reduce(np.square(ends[:, None, :] - ends[None, :, :]), axis=-1)).tolist()
+    # every end's distance to every end (the norm of their difference, summed in order), and
+    # from every end to each piece's nearer end (np.minimum), for the choices below
+    dist = np.sqrt(np.add.reduce(np.square(ends[:, None, :] - ends[None, :, :]), axis=-1))
+    if np.isnan(dist).any():  # np.min and np.argmin take a NaN as the least
+        least, key = _least, _nan_first
+    else:
+        least, key = min, float
+    nearer = np.minimum(dist[:, 0::2], dist[:, 1::2]).tolist()
+    dist = dist.tolist()
     first = pieces[0]
     rest = list(range(1, len(pieces)))
     if rest:
         # orient the first piece so that its end leads on to the nearest other piece
-        if _least(dist[0][2:]) < _least(dist[1][2:]):
+        if least(dist[0][2:]) < least(dist[1][2:]):
             first = _Piece(first.xyz[::-1], first.uv[::-1])
     xyz = [first.xyz]
     uv = [first.uv]
     end = first.xyz[-1]
-    at = dist[1] if first is pieces[0] else dist[0]  # distances from the loop's current end
+    at = 1 if first is pieces[0] else 0  # the end of the loop so far, among the ends
     while rest:
-        # the first piece with the nearest end, as np.argmin of the ends' np.minimum
-        k = min(range(len(rest)), key=lambda r: _nan_first(_least(at[2 * rest[r] : 2 * rest[r] + 2])))
+        # the first piece with the nearest end, as np.argmin finds it
+        candidates = [key(nearer[at][j]) for j in rest]
+        k = min(range(len(rest)), key=candidates.__getitem__)
         j = rest.pop(k)
         pc = pieces[j]
-        reverse = at[2 * j + 1] < at[2 * j]
+        reverse = dist[at][2 * j + 1] < dist[at][2 * j]
         if reverse:
             pc = _Piece(pc.xyz[::-1], pc.uv[::-1])
         if _gap(pc.xyz[0], end) <= join_tol:
@@ -80,7 +88,7 @@ def _chain(pieces: list[_Piece], join_tol: float) -> _Piece:
             xyz.append(pc.xyz)
             uv.append(pc.uv)
         end = pc.xyz[-1]
-        at = dist[2 * j] if reverse else dist[2 * j + 1]
+        at = 2 * j if reverse else 2 * j + 1
     xyz_all = np.concatenate(xyz)
     uv_all = np.concatenate(uv)
     if xyz_all.shape[0] > 2 and _gap(xyz_all[-1], xyz_all[0]) <= join_tol:
