@@ -76,13 +76,13 @@ class TrimmedDomain:
     tolerance_mm: float = 0.0
 
     def __post_init__(self) -> None:
-        outer = _clean_loop(np.asarray(self.outer, dtype=float), "outer loop")
-        if polygon_signed_area(outer) < 0:
+        outer, area = _clean_loop(np.asarray(self.outer, dtype=float), "outer loop")
+        if area < 0:
             outer = outer[::-1].copy()
         holes = []
         for k, hole in enumerate(self.holes):
-            hole = _clean_loop(np.asarray(hole, dtype=float), f"hole {k}")
-            if polygon_signed_area(hole) > 0:
+            hole, area = _clean_loop(np.asarray(hole, dtype=float), f"hole {k}")
+            if area > 0:
                 hole = hole[::-1].copy()
             holes.append(hole)
         for arr in [outer, *holes]:
@@ -127,7 +127,9 @@ class TrimmedDomain:
         return points_in_loops(uv, self.loops)
 
 
-def _clean_loop(loop: np.ndarray, what: str) -> np.ndarray:
+def _clean_loop(loop: np.ndarray, what: str) -> tuple[np.ndarray, float]:
+    """A loop without near-repeated consecutive vertices and closing repeat, C-contiguous,
+    and its signed area (:func:`polygon_signed_area`); raises where it is not a loop."""
     if loop.ndim != 2 or loop.shape[1] != 2:
         raise GeometryError(f"{what}: expected an (n, 2) uv polyline, got shape {loop.shape}")
     if not np.all(np.isfinite(loop)):
@@ -153,6 +155,8 @@ def _clean_loop(loop: np.ndarray, what: str) -> np.ndarray:
         loop = loop[:-1]
     if loop.shape[0] < 3:
         raise GeometryError(f"{what}: a closed loop needs at least 3 distinct vertices, got {loop.shape[0]}")
-    if abs(polygon_signed_area(loop)) == 0.0:
+    area = polygon_signed_area(loop)
+    if abs(area) == 0.0:
         raise GeometryError(f"{what}: zero area")
-    return np.ascontiguousarray(loop)
+    contiguous = np.ascontiguousarray(loop)
+    return contiguous, area if contiguous is loop else polygon_signed_area(contiguous)
