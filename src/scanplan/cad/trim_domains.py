@@ -210,8 +210,9 @@ def _assemble_domain(loops: list[np.ndarray], outer_index: int | None, sdef, sen
         if any(wraps_u[i] for i in wrapping) and any(wraps_v[i] for i in wrapping):
             raise GeometryError("loops winding around both periodic directions (a full torus) are not supported")
     if axis is None:
-        areas = [abs(polygon_signed_area(lp)) for lp in loops]
-        oi = outer_index if outer_index is not None else int(np.argmax(areas))
+        oi = outer_index
+        if oi is None:  # the largest loop
+            oi = int(np.argmax([abs(polygon_signed_area(lp)) for lp in loops])) if len(loops) > 1 else 0
         outer = loops[oi]
         holes = [_align_periodic(lp, outer, sdef) for i, lp in enumerate(loops) if i != oi]
     else:
@@ -321,13 +322,14 @@ def _align_periodic(loop: np.ndarray, outer: np.ndarray, sdef) -> np.ndarray:
 def _shift_into_bounds(loops: list[np.ndarray], sdef) -> list[np.ndarray]:
     """Shift loops by whole periods so that they start inside the natural bounds."""
     out = [lp.copy() for lp in loops]
-    allpts = np.vstack(out)
+    allpts = None
     for axis, period in ((0, sdef.period_u), (1, sdef.period_v)):
         if not period:
             continue
         b0 = sdef.bounds[2 * axis]
         if not np.isfinite(b0):
             continue
+        allpts = np.vstack(out) if allpts is None else allpts  # as they came (the shifts go into out)
         k = np.floor((allpts[:, axis].min() - b0) / period + 1e-9)
         for lp in out:
             lp[:, axis] -= k * period
