@@ -50,6 +50,27 @@ def test_transform_failures_are_raised_on_every_call():
             entity_transform(iges, 5)
 
 
+def test_entities_on_one_124_share_its_chain_and_their_errors_name_each():
+    iges = _file({
+        1: (124, REFLECTION, 0, 3), 3: (124, TURN, 0, 0),
+        5: (116, (0.0, 0.0, 0.0), 0, 1), 7: (116, (1.0, 1.0, 1.0), 0, 1),
+        9: (124, TURN, 0, 11), 11: (124, TURN, 0, 9), 13: (116, (0.0, 0.0, 0.0), 0, 9), 15: (116, (0.0,) * 3, 0, 9),
+    })
+    matrices = []
+    for de in (5, 7, 1, 5):
+        with pytest.warns(UserWarning, match="DE 1 .* not a rotation"):
+            matrices.append(entity_transform(iges, de))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        expect = _entity_transform(iges, 5)
+    for m in matrices:
+        np.testing.assert_array_equal(m, expect)
+    for de in (13, 15, 9, 13):
+        with pytest.raises(IgesError, match="cycle") as info:
+            entity_transform(iges, de)
+        assert info.value.entity == de
+
+
 def test_surface_definition_is_decoded_once_and_failures_every_time():
     plane = (0.0, 0.0, 1.0, 2.0, 0, 0.0, 0.0, 0.0, 0.0)  # A x + B y + C z = D, unbounded
     iges = _file({1: (108, plane, 0, 0), 3: (108, (0.0, 0.0), 0, 0)})

@@ -147,8 +147,12 @@ def entity_transform(iges: IgesFile, de: int) -> np.ndarray:
     entry = iges.entries.get(de)
     if entry is not None and entry.entity_type != 124 and not entry.transform:
         return np.eye(4)  # no chain to follow
-    kept = iges.decoded.get(("transform", de))
-    if kept is None:  # the chain is composed once per entity; failures are raised again, from scratch
+    # the chain starts at the entity's 124 (itself, for a 124), and so does the memo: entities
+    # that point to the same 124 share its composition (the errors name each entity, and
+    # are not kept: they are raised again, from scratch, on every call)
+    key = ("transform", de if entry is None or entry.entity_type == 124 else int(entry.transform))
+    kept = iges.decoded.get(key)
+    if kept is None:
         failure = None
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
@@ -161,7 +165,7 @@ def entity_transform(iges: IgesFile, de: int) -> np.ndarray:
             for message, category in notes:
                 warnings.warn(message, category, stacklevel=2)
             raise failure
-        kept = iges.decoded[("transform", de)] = (matrix, notes)
+        kept = iges.decoded[key] = (matrix, notes)
     matrix, notes = kept
     for message, category in notes:  # the warnings of the first composition, on every call
         warnings.warn(message, category, stacklevel=2)
