@@ -102,7 +102,7 @@ class NurbsCurve:
         _check_knots(knots, degree, ctrl.shape[0], "NurbsCurve")
         for arr in (knots, ctrl, weights):
             arr.setflags(write=False)
-        self.__dict__.update(degree=degree, knots=knots, control_points=ctrl, weights=weights)  # frozen
+        self.__dict__.update(degree=degree, knots=knots, control_points=ctrl, weights=weights)  # past frozen setattr
 
     @property
     def dim(self) -> int:
