@@ -76,8 +76,8 @@ def _dense_samples(curves: list[NurbsCurve]) -> np.ndarray:
 
 
 def _probe_rows(polylines: list[np.ndarray], probes: int) -> tuple[np.ndarray, np.ndarray]:
-    """The probe vertices of polylines that :func:`_agrees` checks (``probes >= 2`` a polyline),
-    stacked (k, dim), and the polyline of each (k,) int.
+    """The probe vertices of polylines (none empty) that :func:`_agrees` checks (``probes >= 2``
+    a polyline), stacked (k, dim), and the polyline of each (k,) int.
 
     Per polyline of ``n`` vertices: those at ``np.linspace(0, n - 1, probes)`` rounded, without
     repeats (the same multiples of ``(n - 1) / (probes - 1)``, the last ``n - 1``).
