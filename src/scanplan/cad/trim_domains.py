@@ -24,12 +24,10 @@ def _scale(points: np.ndarray) -> float:
 def _singular_probes(sdef, uv: np.ndarray) -> np.ndarray:
     """Where :func:`_fix_singular` looks for a singularity: the loop's points moved by a
     millionth of the parameter range up and down in u, then up and down in v, stacked (4 n, 2)."""
-    steps = []
-    for axis in (0, 1):
-        du = np.zeros(2)
-        du[axis] = 1e-6 * _axis_span(sdef, axis, uv)
-        steps.append(du)
-    return np.vstack([uv + steps[0], uv - steps[0], uv + steps[1], uv - steps[1]])
+    step_u, step_v = 1e-6 * _axis_span(sdef, 0, uv), 1e-6 * _axis_span(sdef, 1, uv)
+    # adding a negated step (-0.0 for a zero one) is subtracting it, bit for bit
+    steps = np.array([[step_u, 0.0], [-step_u, -0.0], [0.0, step_v], [-0.0, -step_v]])
+    return (uv[None, :, :] + steps[:, None, :]).reshape(-1, 2)
 
 
 def _fix_singular(sdef, uv: np.ndarray, scale: float, probes: np.ndarray | None = None) -> np.ndarray:
