@@ -19,7 +19,8 @@ def _deviation(p0: np.ndarray, p1: np.ndarray, probes: np.ndarray) -> np.ndarray
     safe = np.where(length2 > 0, length2, 1.0)
     s = np.clip(np.einsum("kij,ij->ki", rel, chord) / safe, 0.0, 1.0)
     s = np.where(length2 > 0, s, 0.0)
-    return np.linalg.norm(rel - s[..., None] * chord[None], axis=-1).max(axis=0)
+    # the norms as np.linalg.norm takes them (the squares summed along the last axis), without its copy
+    return np.sqrt(np.add.reduce(np.square(rel - s[..., None] * chord[None]), axis=-1)).max(axis=0)
 
 
 def _distinct_breaks(breaks: list) -> tuple[np.ndarray, np.ndarray]:
