@@ -10,6 +10,8 @@ assembled into a :class:`~scanplan.geometry.trim.TrimmedDomain`.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from scanplan.errors import GeometryError
@@ -18,7 +20,8 @@ from scanplan.geometry.trim import polygon_signed_area
 
 def _scale(points: np.ndarray) -> float:
     """The diagonal of the points' bounding box (never zero)."""
-    return float(np.linalg.norm(points.max(axis=0) - points.min(axis=0))) + 1e-300
+    d = points.max(axis=0) - points.min(axis=0)
+    return math.sqrt(d.dot(d)) + 1e-300  # np.linalg.norm(d), without its checks
 
 
 def _singular_probes(sdef, uv: np.ndarray) -> np.ndarray:
@@ -49,7 +52,7 @@ def _fix_singular(sdef, uv: np.ndarray, scale: float, probes: np.ndarray | None 
             du = np.zeros(2)
             du[axis] = 1e-6 * _axis_span(sdef, axis, uv)
             plus, minus = sdef.points(uv + du), sdef.points(uv - du)
-        moved = np.linalg.norm(plus - minus, axis=1)
+        moved = np.sqrt(np.add.reduce(np.square(plus - minus), axis=1))  # np.linalg.norm, without its copy
         singular = moved < 1e-9 * scale
         if not np.any(singular) or np.all(singular):
             continue
