@@ -14,7 +14,8 @@ from functools import cached_property
 import numpy as np
 
 from scanplan.errors import GeometryError
-from scanplan.geometry.nurbs import NurbsCurve, _basis_values, _params
+from scanplan.geometry.bspline_basis import _basis_values, _params
+from scanplan.geometry.nurbs import NurbsCurve
 
 __all__ = ["CurveSet", "curve_breaks", "curve_points_many"]
 
@@ -61,7 +62,7 @@ def curve_breaks(curves: list[NurbsCurve]) -> list[np.ndarray]:
 
 
 def _span_limits_many(knots: np.ndarray, start: np.ndarray, degree: int) -> np.ndarray:
-    """:func:`scanplan.geometry.nurbs._span_limits` of knot vectors of one degree laid end to end.
+    """:func:`scanplan.geometry.bspline_basis._span_limits` of knot vectors of one degree laid end to end.
 
     ``start`` (k,) int are the vectors' offsets in ``knots``; returns (k, 4) float:
     per vector its first and last non-empty span ``p <= i < n`` with ``U[i] < U[i + 1]``

@@ -14,14 +14,8 @@ from functools import cached_property
 import numpy as np
 
 from scanplan.errors import GeometryError
-from scanplan.geometry.nurbs import (
-    _SURFACE_CHUNK,
-    NurbsSurface,
-    _basis_ders,
-    _basis_values,
-    _contract_gathered,
-    _rational_surface,
-)
+from scanplan.geometry.bspline_basis import _basis_ders, _basis_values
+from scanplan.geometry.nurbs import _SURFACE_CHUNK, NurbsSurface, _contract_gathered, _rational_surface
 
 __all__ = ["SurfaceSet"]
 
@@ -34,7 +28,7 @@ def _knot_layout(
     The keys are complex numbers ``surface + 1j * knot``, which sort as the pairs do,
     so that one ``searchsorted`` finds the knot span (A2.1) of every parameter in
     its own surface's vector.  ``limits`` are each vector's first and last non-empty
-    span and domain ``[U[p], U[n]]`` (the surfaces' :func:`~scanplan.geometry.nurbs._span_limits`,
+    span and domain ``[U[p], U[n]]`` (the surfaces' :func:`~scanplan.geometry.bspline_basis._span_limits`,
     kept with them), returned as one array.
     """
     knots = np.concatenate(knot_vectors)

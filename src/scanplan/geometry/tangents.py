@@ -16,15 +16,8 @@ from __future__ import annotations
 import numpy as np
 
 from scanplan.errors import GeometryError
-from scanplan.geometry.nurbs import (
-    _DEGENERATE,
-    _KNOT_OFFSETS,
-    NurbsSurface,
-    _basis_values,
-    _limit_normals,
-    _params,
-    _spans,
-)
+from scanplan.geometry.bspline_basis import _KNOT_OFFSETS, _basis_values, _params, _spans
+from scanplan.geometry.nurbs import _DEGENERATE, NurbsSurface, _limit_normals
 
 __all__ = ["surface_tangents", "normals_from_tangents"]
 
