@@ -740,11 +740,13 @@ def test_speed_against_geomdl_10k_scattered_first_derivatives(capsys):
 
 @pytest.mark.parametrize("seed", range(6))
 def test_curve_points_many_equals_one_curve_at_a_time(seed):
-    """Several curves of mixed degrees evaluated together give exactly what each gives alone."""
+    """Several curves of mixed degrees evaluated together give exactly what each gives alone,
+    in one block and in several (``m`` above the block size)."""
     rng = np.random.default_rng(seed)
     curves = [random_curve(rng, 2, max_degree=4) for _ in range(int(rng.integers(1, 6)))]
-    index = rng.integers(0, len(curves), 200)
-    t = rng.uniform(-0.2, 1.2, 200)  # some outside the domains: clamped per curve
+    m = (200, 10_000)[seed % 2]
+    index = rng.integers(0, len(curves), m)
+    t = rng.uniform(-0.2, 1.2, m)  # some outside the domains: clamped per curve
     got = curve_points_many(curves, index, t)
     for i, c in enumerate(curves):
         sel = index == i

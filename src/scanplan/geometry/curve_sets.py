@@ -17,6 +17,10 @@ from scanplan.errors import GeometryError
 from scanplan.geometry.bspline_basis import _basis_values, _params
 from scanplan.geometry.nurbs import NurbsCurve
 
+#: parameters evaluated together by :meth:`CurveSet.points` (on hammer.iges's 47k-point refinement round
+#: blocks of 4096 took 19 ms against 24 ms in one block)
+_BLOCK = 4096
+
 __all__ = ["CurveSet", "curve_breaks", "curve_points_many"]
 
 
@@ -157,15 +161,24 @@ class CurveSet:
         groups = self._groups
         if len(groups) == 1:
             (p, group), = groups.items()
-            return self._group_points(group, index, t, p)
+            return self._blocks(group, index, t, p)
         out = np.empty((t.size, self.curves[0].dim))
         group_of, position = self._membership
         in_group = group_of[index]
         for g, (p, group) in enumerate(groups.items()):
             rows = np.flatnonzero(in_group == g)
             if rows.size:
-                out[rows] = self._group_points(group, position[index[rows]], t[rows], p)
+                out[rows] = self._blocks(group, position[index[rows]], t[rows], p)
         return out
+
+    @classmethod
+    def _blocks(cls, group: tuple, which: np.ndarray, t: np.ndarray, p: int) -> np.ndarray:
+        """:meth:`_group_points` in blocks of ``_BLOCK`` parameters (each block's arrays stay in cache)."""
+        if t.size <= _BLOCK:
+            return cls._group_points(group, which, t, p)
+        return np.concatenate([
+            cls._group_points(group, which[i : i + _BLOCK], t[i : i + _BLOCK], p) for i in range(0, t.size, _BLOCK)
+        ])
 
     @staticmethod
     def _group_points(group: tuple, which: np.ndarray, t: np.ndarray, p: int) -> np.ndarray:
