@@ -18,14 +18,20 @@ from scanplan.geometry.nurbs import surface_points
 PARTS = Path(__file__).resolve().parents[1] / "data" / "parts"
 
 
-@pytest.mark.parametrize("name", ["twoCars.igs", "bracket.iges", "cube_cylinder.igs"])
-def test_batched_polylines_are_those_of_each_curve_alone(name):
+def _prepared(name: str):
+    """A bundled part read, its faces found and their boundaries prepared ahead at the loader's tolerance."""
     iges = read_iges(PARTS / name)
     refs, _ = find_faces(iges)
     tolerance = 5e-5 * _model_extent(iges)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         faces_module.prepare_boundaries(iges, refs, tolerance)
+    return iges, refs, tolerance
+
+
+@pytest.mark.parametrize("name", ["twoCars.igs", "bracket.iges", "cube_cylinder.igs"])
+def test_batched_polylines_are_those_of_each_curve_alone(name):
+    iges, refs, tolerance = _prepared(name)
     cached = [v for k, v in iges.decoded.items() if k[0] == "polyline"]
     assert len(cached) > 10
     for curve, xyz in cached:
@@ -57,12 +63,7 @@ def test_load_part_is_the_same_without_the_batch(name, monkeypatch):
 def test_projections_ahead_are_those_of_each_face_alone(name):
     from scanplan.cad.surfaces import decode_surface
 
-    iges = read_iges(PARTS / name)
-    refs, _ = find_faces(iges)
-    tolerance = 5e-5 * _model_extent(iges)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        faces_module.prepare_boundaries(iges, refs, tolerance)
+    iges, refs, tolerance = _prepared(name)
     ahead = [(k, v) for k, v in iges.decoded.items() if k[0] == "analytic parameters"]
     assert len(ahead) >= 3
     reach = 2 * faces_module._ACCEPT * tolerance  # see test_load_part_is_the_same_without_the_batch
@@ -82,12 +83,7 @@ def test_agreement_of_few_samples_is_that_of_all_samples(name):
     from scanplan.cad import curve_agreement as agreement
     from scanplan.cad.curves import decode_curve
 
-    iges = read_iges(PARTS / name)
-    refs, _ = find_faces(iges)
-    tolerance = 5e-5 * _model_extent(iges)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        faces_module.prepare_boundaries(iges, refs, tolerance)
+    iges, refs, tolerance = _prepared(name)
     checks = [k for k in iges.decoded if k[0] == "disagrees"]
     assert len(checks) >= 10
     polylines, curves, tols = [], [], []
@@ -118,12 +114,9 @@ def test_agreement_of_few_samples_is_that_of_all_samples(name):
 @pytest.mark.parametrize("name", ["example_45_faces.iges", "bracket.iges", "cube_cylinder.igs"])
 def test_faces_from_loops_chained_ahead_are_those_chained_alone(name):
     """Loops chained ahead, their pole probes evaluated together, build the faces built without them."""
-    iges = read_iges(PARTS / name)
-    refs, _ = find_faces(iges)
-    tolerance = 5e-5 * _model_extent(iges)
+    iges, refs, tolerance = _prepared(name)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        faces_module.prepare_boundaries(iges, refs, tolerance)
         ahead = [k for k in iges.decoded if k[0] == "face loops"]
         assert len(ahead) >= 5 and any(p is not None for k in ahead for _, _, p in iges.decoded[k][1])
         built = [faces_module.build_face(iges, ref, tolerance) for ref in refs]
