@@ -10,6 +10,7 @@ independent PNG and PLY readers and writers.
 
 from __future__ import annotations
 
+import os
 
 import numpy as np
 import pytest
@@ -335,6 +336,10 @@ def test_range_images_and_their_files(nrcc, tmp_path):
     np.testing.assert_array_equal(png > 0, np.isfinite(img.range_mm))
     with np.load(tmp_path / "scan_traj9.npz") as z:
         np.testing.assert_array_equal(z["range_mm"], images[9].range_mm)
+    assert sorted(os.listdir(tmp_path)) == sorted(os.path.basename(f) for f in files)  # no temporaries left
+    (tmp_path / "blocked").write_text("a file where the folder should be")
+    with pytest.raises(ScanplanError, match="blocked"):
+        write_range_images(sim, tmp_path / "blocked", stem="scan")
 
 
 def test_cloud_ply_round_trip_and_foreign_files(tmp_path):

@@ -3,7 +3,10 @@
 The data go to a temporary file in the target's folder, are flushed to disk,
 and the temporary file is renamed over the target (``os.replace``, atomic on
 POSIX and Windows). On any failure the temporary file is removed and the target
-is left as it was.
+is left as it was. The file gets the permissions of the file it replaces, or
+for a new file those the process's umask gives a newly created file
+(``0o666 & ~umask``), as ``open(path, "w")`` would; the temporary file's own
+``0o600`` is not kept.
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ def write_atomic(path: str | os.PathLike, data: str | bytes | Iterable[bytes]) -
         raise ScanplanError(f"{target}: cannot write into {folder}: {exc.strerror or exc}") from None
     done = False
     try:
+        os.chmod(tmp, _mode_for(target))
         with os.fdopen(fd, "wb") as out:
             if isinstance(data, str):
                 out.write(data.encode("utf-8"))
@@ -53,3 +57,13 @@ def write_atomic(path: str | os.PathLike, data: str | bytes | Iterable[bytes]) -
                 os.unlink(tmp)
             except OSError:
                 pass
+
+
+def _mode_for(target: str) -> int:
+    """The permission bits the written file should have: the target's, or the umask's for a new file."""
+    try:
+        return os.stat(target).st_mode & 0o7777
+    except OSError:
+        mask = os.umask(0)
+        os.umask(mask)
+        return 0o666 & ~mask

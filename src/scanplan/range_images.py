@@ -6,6 +6,7 @@ faces and viewpoints for data (:func:`write_range_images`).
 
 from __future__ import annotations
 
+import io
 import os
 import struct
 import zlib
@@ -14,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from scanplan.errors import ScanplanError
+from scanplan.files import write_atomic
 from scanplan.simulation import ScanSimulation
 
 __all__ = ["RangeImage", "range_images", "write_range_images"]
@@ -79,8 +81,7 @@ def _png_gray(path: str, image: np.ndarray) -> None:
 
     data = (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, 8, 0, 0, 0, 0))
             + chunk(b"IDAT", zlib.compress(raw, 6)) + chunk(b"IEND", b""))
-    with open(path, "wb") as fh:
-        fh.write(data)
+    write_atomic(path, data)
 
 
 def write_range_images(sim: ScanSimulation, folder: str | os.PathLike, stem: str = "range") -> list[str]:
@@ -103,7 +104,9 @@ def write_range_images(sim: ScanSimulation, folder: str | os.PathLike, stem: str
     written = []
     for tid, img in range_images(sim).items():
         base = os.path.join(folder, f"{stem}_traj{tid}")
-        np.savez_compressed(base + ".npz", range_mm=img.range_mm, face_id=img.face_id, viewpoint=img.viewpoint)
+        npz = io.BytesIO()
+        np.savez_compressed(npz, range_mm=img.range_mm, face_id=img.face_id, viewpoint=img.viewpoint)
+        write_atomic(base + ".npz", npz.getbuffer())
         valid = np.isfinite(img.range_mm)
         grey = np.zeros(img.range_mm.shape, dtype=np.uint8)
         if valid.any():
