@@ -108,3 +108,29 @@ def test_machine_frame_plan_is_the_part_plan_moved(plan):
         back = np.linalg.solve(m, np.append(b.position_mm, 1.0))[:3]
         assert np.allclose(back, a.position_mm, atol=1e-6)
         assert np.allclose(m[:3, :3] @ np.array(a.boresight), b.boresight, atol=1e-8)
+
+
+def test_pose_file_forms_and_bad_ones(tmp_path):
+    from scanplan.errors import PlanningError
+    from scanplan.planning.part import read_pose
+
+    m = np.eye(4)
+    m[:3, :3] = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
+    m[:3, 3] = [10.0, 20.0, 30.0]
+    for i, data in enumerate((m.tolist(), {"matrix": m.tolist()}, {"part_to_machine": m.tolist(), "note": "cell 3"})):
+        path = tmp_path / f"pose{i}.json"
+        path.write_text(json.dumps(data))
+        np.testing.assert_array_equal(read_pose(path), m)
+    bad = {
+        "keys.json": ({"pose": m.tolist()}, "key 'matrix' or 'part_to_machine', got the keys \\['pose'\\]"),
+        "shape.json": (m[:3].tolist(), "4x4"),
+        "scaled.json": ((2 * m).tolist(), "rigid motion"),
+        "words.json": ([["a"] * 4] * 4, "4x4 matrix of numbers"),
+    }
+    for name, (data, match) in bad.items():
+        (tmp_path / name).write_text(json.dumps(data))
+        with pytest.raises(PlanningError, match=f"{name}: .*{match}"):
+            read_pose(tmp_path / name)
+    (tmp_path / "broken.json").write_text("[[1, 0")
+    with pytest.raises(PlanningError, match="broken.json: cannot read the pose"):
+        read_pose(tmp_path / "broken.json")

@@ -43,11 +43,15 @@ def read_pose(path) -> np.ndarray:
     except (OSError, json.JSONDecodeError) as exc:
         raise PlanningError(f"{path}: cannot read the pose: {exc}") from None
     if isinstance(data, dict):
-        data = data.get("matrix", data.get("part_to_machine"))
+        key = next((k for k in ("matrix", "part_to_machine") if k in data), None)
+        if key is None:
+            raise PlanningError(f"{path}: the pose: expected a 4x4 list or an object with the key 'matrix' "
+                                f"or 'part_to_machine', got the keys {sorted(data)}")
+        data = data[key]
     from scanplan.frames import rigid_motion
 
     try:
-        return rigid_motion(data if data is not None else np.zeros(0), f"{path}: the pose")
+        return rigid_motion(data, f"{path}: the pose")
     except GeometryError as exc:
         raise PlanningError(str(exc)) from None
     except (ValueError, TypeError):
