@@ -141,16 +141,21 @@ def test_plan_file_is_valid_and_reads_back_equal(planned, tmp_path):
 
 
 def test_same_part_same_plan_file_byte_for_byte():
+    # once in this process, once read again and planned by two fresh worker processes, faces in another order
     part = load("BoredCube.igs")
     a = plan_part(part, SENSOR, PlanOptions()).to_json()
-    b = plan_part(load("BoredCube.igs"), SENSOR, PlanOptions()).to_json()
+    calls = []
+    b = plan_part(load("BoredCube.igs"), SENSOR, PlanOptions(), jobs=2,
+                  progress=lambda done, n, fid: calls.append((done, n, fid))).to_json()
     assert a == b
+    assert [c[0] for c in calls] == list(range(1, len(part.faces) + 1)) and {c[1] for c in calls} == {len(part.faces)}
+    assert sorted(c[2] for c in calls) == sorted(part.face_ids)
 
 
 def test_cli_plan_writes_a_plan_and_a_summary(tmp_path):
     out = tmp_path / "p.json"
     res = subprocess.run(
-        [sys.executable, "-m", "scanplan", "plan", str(PARTS / "pocket_rib.igs"), "-o", str(out), "--quiet"],
+        [sys.executable, "-m", "scanplan", "plan", str(PARTS / "pocket_rib.igs"), "-o", str(out), "--quiet", "--jobs", "2"],
         capture_output=True, text=True, timeout=600,
     )
     assert res.returncode == 0, res.stderr

@@ -171,6 +171,20 @@ def test_cuts_fill_slots_without_rebuilding(nrcc):
     assert sol.status == "optimal" and sol.d_mm[0] == pytest.approx(185.0, abs=1e-4)  # neutral slots
 
 
+def test_a_solve_does_not_depend_on_the_solves_before_it(nrcc):
+    # after a solve with many cuts, a solve with one gives what a fresh program gives, to the bit
+    problem = pr.plane_line()
+    one = [HalfSpaceCut(np.array([1.0, 0.0, 0.0]), 12.5)]
+    many = [HalfSpaceCut(np.array([1.0, 0.0, 0.0]), 2.5 * i) for i in range(1, 10)]
+    fresh = ViewpointNLP(nrcc, problem.n).solve(problem.targets, problem.normals, cuts=one)
+    used = ViewpointNLP(nrcc, problem.n)
+    used.solve(problem.targets, problem.normals, cuts=many)
+    again = used.solve(problem.targets, problem.normals, cuts=one)
+    assert fresh.status == again.status == "optimal"
+    np.testing.assert_array_equal(again.pose, fresh.pose)
+    assert again.objective == fresh.objective and again.iterations == fresh.iterations
+
+
 def test_permanent_and_per_solve_cuts_combine(nrcc):
     problem = pr.plane_single()
     nlp = ViewpointNLP(nrcc, 1, cuts=[HalfSpaceCut(np.array([1.0, 0.0, 0.0]), 25.0)])

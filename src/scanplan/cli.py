@@ -129,6 +129,8 @@ def plan(
     polish: int = typer.Option(3, "--polish", help="rounds of polishing stations on cells well above their accuracy floor (0: none)"),
     polish_slack: float = typer.Option(0.05, "--polish-slack", help="share above its accuracy floor a cell may keep unpolished"),
     allow_large: bool = typer.Option(False, "--allow-large", help="plan parts far larger than the sensor's range"),
+    jobs: int = typer.Option(1, "--jobs", "-j", help="worker processes planning faces side by side (0: one per core); "
+                             "the plan is the same whatever their number"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
 ) -> None:
     """Plan viewpoints that digitize the part (or the chosen faces) with the best modelled accuracy."""
@@ -163,7 +165,7 @@ def plan(
             bar.update(task, completed=done, description=f"{source.name}: face {face_id}")
 
         result = plan_part(p, sens, options, faces=face_ids, pose=matrix, scene_objects=objects, scene_name=scene_name,
-                           progress=progress)
+                           progress=progress, jobs=jobs)
     note = None
     if order and result.viewpoints:
         from scanplan.ordering import order_plan

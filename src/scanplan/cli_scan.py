@@ -156,6 +156,7 @@ def compare(
     naive: Optional[Path] = typer.Option(None, "--baseline", help="use this baseline plan instead of making it"),
     seed: int = typer.Option(0, "--seed", help="seed of the noise"),
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
+    jobs: int = typer.Option(1, "--jobs", "-j", help="worker processes planning faces side by side (0: one per core)"),
 ) -> None:
     """Plan, simulate and evaluate with and without the strategy; print the paper's table."""
     from scanplan.comparison import compare as run
@@ -164,7 +165,7 @@ def compare(
 
     result = run(_part(part), load_sensor(sensor), strategy=read_plan(plan) if plan else None,
                  baseline=read_plan(naive) if naive else None, seed=seed,
-                 progress=None if as_json else (lambda text: typer.echo(text, err=True)))
+                 progress=None if as_json else (lambda text: typer.echo(text, err=True)), jobs=jobs)
     if as_json:
         typer.echo(json.dumps(result.to_json()))
         return

@@ -256,6 +256,7 @@ def compare(
     floor_samples: int = 50_000,
     best_views: bool = True,
     progress=None,
+    jobs: int = 1,
 ) -> Comparison:
     """Plan, order, simulate and evaluate a part with the strategy and with the naive baseline.
 
@@ -282,6 +283,9 @@ def compare(
         predicted to measure each cell best (:func:`scanplan.evaluation.best_view_points`).
     progress : callable, optional
         Called with a short description of each stage.
+    jobs : int
+        Worker processes planning the strategy's faces (0: one per core; the
+        plan is the same whatever their number).
 
     Returns
     -------
@@ -299,7 +303,7 @@ def compare(
             raise ScanplanError(f"compare: the {name} plan is in the {plan.frame_name} frame; expected the part's own frame")
     if strategy is None:
         note("planning with the strategy")
-        strategy = plan_part(part, sensor, options)
+        strategy = plan_part(part, sensor, options, jobs=jobs)
     if baseline is None:
         note("planning the naive baseline")
         baseline = naive_plan(part, sensor, replace(options, reach="none"))

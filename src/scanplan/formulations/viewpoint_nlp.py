@@ -211,7 +211,7 @@ class ViewpointNLP:
     eps_deg : float, degrees
         Smoothing of ``|alpha|`` and ``|beta|`` for ``abs_form="smooth"``.
     cut_slots : int
-        Initial number of slots for each cut kind (section 7).
+        Fewest slots of each cut kind (section 7).
     cut_kinds : sequence of Cut classes
         Kinds that have slots from the first build on (both built-in kinds by
         default); a cut of another kind adds its kind and builds once more.
@@ -224,8 +224,10 @@ class ViewpointNLP:
     Notes
     -----
     The built solvers are cached by shape: (targets, objective, cut slots per
-    kind). Cuts of a kind fill its slots; more cuts than slots double them and
-    build once more. ``n_builds`` counts the builds.
+    kind). A solve's cuts of a kind fill the least ``cut_slots * 2^k`` slots
+    that hold them; a shape not met before is built once more. The shape
+    depends on the solve's own cuts only, so a solve gives the same result
+    whatever was solved before. ``n_builds`` counts the builds.
     """
 
     def __init__(
@@ -307,9 +309,11 @@ class ViewpointNLP:
             if known.constraint is not type(cut).constraint:
                 raise PlanningError(f"ViewpointNLP: two cut classes share the kind {kind!r}")
             counts[kind] = counts.get(kind, 0) + 1
-        for kind, count in counts.items():
-            slots = self._slots.get(kind, self._cut_slots)
-            while slots < count:
+        # the least cut_slots * 2^k slots that hold the cuts: the shape follows from these cuts alone,
+        # not from earlier solves, so that a solve's result does not depend on what was solved before
+        for kind in self._slots.keys() | counts.keys():
+            slots = self._cut_slots
+            while slots < counts.get(kind, 0):
                 slots *= 2
             self._slots[kind] = slots
 

@@ -5,7 +5,9 @@ sphere taken from it; then every chosen face is planned on its own
 (:func:`scanplan.planning.surface.plan_face`) and the results are gathered into a
 :class:`scanplan.plan.Plan`. Planning happens in the part's frame; with a pose
 the viewpoints are then carried into the machine frame by that rigid motion, so
-the plan of a placed part is exactly the part's plan moved.
+the plan of a placed part is exactly the part's plan moved. The faces can be
+planned in several worker processes (``jobs``, :mod:`scanplan.planning.workers`)
+with the same plan as a result.
 """
 
 from __future__ import annotations
@@ -22,8 +24,9 @@ from scanplan.formulations.viewpoint_data import Reach
 from scanplan.frames import viewpoint_frames
 from scanplan.plan import FaceSummary, Plan, Trajectory, Uncovered, Viewpoint, _opt, _r
 from scanplan.planning.options import PlanOptions
-from scanplan.planning.surface import REASONS, FacePlan, _NLPCache, plan_face
+from scanplan.planning.surface import REASONS, FacePlan, _NLPCache
 from scanplan.planning.voxels import VoxelModel
+from scanplan.planning.workers import plan_in_workers, plan_one_face, worker_count
 from scanplan.sensor import Sensor
 
 __all__ = ["plan_part", "plan_faces", "FacePlans", "part_voxels", "part_scene", "read_pose", "assemble_plan", "PlanViewpoint", "FaceResult"]
@@ -141,6 +144,7 @@ def plan_faces(
     scene_objects: Sequence = (),
     scene_name: str = "",
     progress: Callable[[int, int, int], None] | None = None,
+    jobs: int = 1,
 ) -> FacePlans:
     """Plan the chosen faces of a part in its own frame (:func:`plan_part` without the plan file).
 
@@ -175,16 +179,19 @@ def plan_faces(
     if turned:
         shown = ", ".join(str(i) for i in turned[:12]) + (", ..." if len(turned) > 12 else "")
         warnings.append(f"{len(turned)} faces turned to face outwards (the file does not say which side is outside): {shown}")
-    cache = _NLPCache(sensor, options)
-    face_plans: list[FacePlan] = []
-    for k, fid in enumerate(chosen):
-        face = placed.face(fid)
-        try:
-            face_plans.append(plan_face(face, sensor, options, reach=reach, nlp_cache=cache, scene=scene))
-        except (PlanningError, GeometryError) as exc:
-            warnings.append(f"face {fid} not planned: {exc}")
+    workers = worker_count(jobs, len(chosen))
+    if workers > 1:
+        outcomes = plan_in_workers(part, sensor, options, chosen, reach, scene_objects, scene_name, workers)
+    else:
+        cache = _NLPCache(sensor, options)
+        outcomes = ((k, plan_one_face(placed, fid, sensor, options, reach, cache, scene)) for k, fid in enumerate(chosen))
+    results: list = [None] * len(chosen)
+    for done, (k, outcome) in enumerate(outcomes, 1):
+        results[k] = outcome
         if progress is not None:
-            progress(k + 1, len(chosen), fid)
+            progress(done, len(chosen), chosen[k])
+    face_plans = [r for r in results if isinstance(r, FacePlan)]
+    warnings += [f"face {fid} not planned: {r}" for fid, r in zip(chosen, results) if not isinstance(r, FacePlan)]
     return FacePlans(placed, tuple(face_plans), scene, reach, turned, tuple(warnings), tuple(chosen))
 
 
@@ -198,6 +205,7 @@ def plan_part(
     scene_objects: Sequence = (),
     scene_name: str = "",
     progress: Callable[[int, int, int], None] | None = None,
+    jobs: int = 1,
 ) -> Plan:
     """Plan the digitization of a part.
 
@@ -218,6 +226,9 @@ def plan_part(
     scene_name : str
     progress : callable, optional
         Called as ``progress(done, total, face_id)`` after each face.
+    jobs : int
+        Worker processes planning faces side by side (0: one per core); the
+        plan is the same whatever their number (:mod:`scanplan.planning.workers`).
 
     Returns
     -------
@@ -228,7 +239,7 @@ def plan_part(
     if pose is not None:
         part.transformed(matrix)  # validates the pose as a rigid motion
     planned = plan_faces(part, sensor, options, faces=faces, scene_objects=scene_objects, scene_name=scene_name,
-                         progress=progress)
+                         progress=progress, jobs=jobs)
     face_plans, reach, scene, turned = planned.face_plans, planned.reach, planned.scene, planned.turned
     warnings, chosen = list(planned.warnings), list(planned.chosen)
     vps, results = face_results_from_plans(face_plans)
