@@ -57,3 +57,49 @@ def test_a_face_that_fails_is_reported_and_the_others_planned(monkeypatch):
     monkeypatch.setattr(surface, "plan_face", lambda *a, **k: 1 / 0)
     with pytest.raises(ZeroDivisionError):
         plan_faces(part, load_sensor("nrcc"), PlanOptions(reach="none", occlusion=False))
+
+
+_SCRIPT = """
+import sys
+sys.path.insert(0, {tests!r})
+from analytic_faces import plane_face
+from scanplan.cad.part import Part
+from scanplan.errors import PlanningError
+from scanplan.planning.options import PlanOptions
+from scanplan.planning.part import plan_part
+from scanplan.sensor import load_sensor
+
+def main():
+    part = Part((plane_face(40.0, 30.0, fid=1), plane_face(40.0, 30.0, fid=2, offset=(0.0, 60.0, 0.0))), path="two.igs")
+    try:
+        plan = plan_part(part, load_sensor("nrcc"), PlanOptions(reach="none", occlusion=False), jobs=2)
+        print("planned", len(plan.viewpoints))
+    except PlanningError as exc:
+        print("PlanningError:", exc)
+"""
+
+
+@pytest.mark.parametrize("how", ["guarded file", "unguarded file", "standard input"])
+def test_scripts_that_plan_with_workers(tmp_path, how):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    body = _SCRIPT.format(tests=str(Path(__file__).parent))
+    body += "\nif __name__ == '__main__':\n    main()\n" if how == "guarded file" else "\nmain()\n"
+    script = tmp_path / "plan_two.py"
+    script.write_text(body)
+    if how == "standard input":
+        res = subprocess.run([sys.executable, "-"], input=body, capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    else:
+        res = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    lines = res.stdout.strip().splitlines()
+    if how == "guarded file":
+        assert lines and lines[-1].startswith("planned") and int(lines[-1].split()[1]) >= 2, res.stderr
+    elif how == "unguarded file":
+        assert lines and lines[-1].startswith("PlanningError: two.igs: a planning worker process stopped"), res.stderr
+        assert "if __name__ == '__main__'" in lines[-1]
+    else:
+        assert lines == ["PlanningError: jobs: worker processes start by importing the calling script, and '<stdin>' "
+                         "is not a file; run the script from a file (under if __name__ == '__main__':) or plan with "
+                         "jobs=1"], res.stderr

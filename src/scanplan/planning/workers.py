@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import sys
 from collections.abc import Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -62,6 +63,24 @@ def worker_count(jobs: int, tasks: int) -> int:
     return max(1, min(jobs, tasks))
 
 
+def _check_main() -> None:
+    """A spawned worker first imports the calling script: refuse a script that is not a file (``python - < x.py``).
+
+    Raises
+    ------
+    PlanningError
+    """
+    main = sys.modules.get("__main__")
+    if getattr(getattr(main, "__spec__", None), "name", None) is not None:
+        return  # run as a module (python -m): imported by name
+    path = getattr(main, "__file__", None)
+    if path is not None and not os.path.isfile(path):
+        raise PlanningError(
+            f"jobs: worker processes start by importing the calling script, and {path!r} is not a file; "
+            "run the script from a file (under if __name__ == '__main__':) or plan with jobs=1"
+        )
+
+
 def _start_worker(part, sensor, options, reach, scene_objects, scene_name) -> None:
     """Worker initializer: the part as planned, its scene and a viewpoint program, once per process."""
     from scanplan.planning.part import part_scene
@@ -99,6 +118,7 @@ def plan_in_workers(
     PlanningError
         A worker process died (killed, or out of memory).
     """
+    _check_main()
     areas = [part.face(fid).area_mm2 for fid in chosen]
     order = sorted(range(len(chosen)), key=lambda k: (-areas[k], k))
     pool = ProcessPoolExecutor(
@@ -113,8 +133,9 @@ def plan_in_workers(
                 yield pending.pop(future), future.result()
     except BrokenProcessPool:
         raise PlanningError(
-            f"{part.path or 'part'}: a planning worker process stopped (killed, or out of memory); "
-            f"plan with fewer workers"
+            f"{part.path or 'part'}: a planning worker process stopped (killed, out of memory, or it could not start: "
+            "a script that plans with several workers must do so under if __name__ == '__main__':); "
+            "plan with fewer workers or jobs=1"
         ) from None
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
