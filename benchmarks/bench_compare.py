@@ -21,6 +21,7 @@ and writes the ``bench_compare`` section of ``benchmarks/RESULTS.md``.
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
@@ -60,7 +61,7 @@ def one(name: str) -> dict:
     try:
         result = compare(part, load_sensor("nrcc"), seed=0)
     except ScanplanError as exc:
-        return {"part": name, "faces": len(part.faces), "refused": str(exc)}
+        return {"part": name, "faces": len(part.faces), "refused": str(exc).replace(f"{ROOT}{os.sep}", "")}
     out = {"part": name, "faces": len(part.faces), "seconds": time.perf_counter() - tic, **result.to_json()}
     return out
 

@@ -15,6 +15,7 @@ writes the ``bench_order`` section of ``benchmarks/RESULTS.md``.
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
@@ -47,7 +48,7 @@ def one(name: str) -> dict:
         plans = {"strategy": plan_part(part, sensor, PlanOptions()),
                  "baseline": naive_plan(part, sensor, PlanOptions(reach="none"))}
     except ScanplanError as exc:
-        return {**out, "refused": str(exc)}
+        return {**out, "refused": str(exc).replace(f"{ROOT}{os.sep}", "")}
     for key, plan in plans.items():
         tic = time.perf_counter()
         ordered = order_plan(plan, sensor)
