@@ -13,7 +13,6 @@ It prints the table and writes the ``bench_jobs`` section of ``benchmarks/RESULT
 from __future__ import annotations
 
 import argparse
-import os
 import time
 import warnings
 from pathlib import Path
@@ -27,13 +26,16 @@ PARTS = ["BoredCube.igs", "freeform_hood.igs", "example_45_faces.iges", "bracket
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--parts", nargs="*", default=PARTS)
-    parser.add_argument("--jobs", type=int, default=len(os.sched_getaffinity(0)))
+    parser.add_argument("--jobs", type=int, default=0, help="worker processes (default 0: one per core)")
     args = parser.parse_args()
 
     from scanplan.cad.part import load_part
     from scanplan.planning.options import PlanOptions
     from scanplan.planning.part import plan_part
+    from scanplan.planning.workers import worker_count
     from scanplan.sensor import load_sensor
+
+    args.jobs = worker_count(args.jobs, 1 << 30)
 
     sensor = load_sensor("nrcc")
     rows = []
