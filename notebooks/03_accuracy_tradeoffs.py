@@ -29,7 +29,10 @@
 #   viewpoints, each one farther from the local normal at the ends of its move.
 #
 # Both are studied on one small doubly curved face: face 9 of the bundled
-# `sunglasses_lens.igs` (a Geomagic freeform lens, about 450 mm^2).
+# `sunglasses_lens.igs` (a Geomagic freeform lens, about 450 mm^2). A third,
+# the **polishing stations** the planner lays by default where cells stay
+# above their accuracy floor (`PlanOptions.polish_rounds`, `polish_slack`), is
+# studied last on the whole lens, with the scan time each plan costs.
 
 # %%
 from pathlib import Path
@@ -165,3 +168,59 @@ for name, r in ((f"one trajectory, b = {spacings_mm[0]:g} mm", dense), ("two tra
 # the trajectory; what remains at `b = 1 mm` comes from across it, from the
 # laser line's span over the curved face, and only narrower lines (more
 # trajectories) reduce that: the refinement of the paper's Figure 10 (c).
+
+# %% [markdown]
+# ## Polishing stations
+#
+# After the paper's passes, the planner looks for cells measured more than
+# `polish_slack` (5 %) above their accuracy floor, the least sigma any free
+# sight line gives them, and lays stations of their own on such patches: in
+# round `j` one per piece of the patch cut into `2^j`, a round kept only where
+# it lowers the mean sigma (`scanplan.planning.surface`, step 7). The whole
+# lens is planned with 0 to 3 rounds at the default slack, then with 3 rounds
+# at other slacks; each plan is ordered (`scanplan.order_plan`) for its scan
+# time, scanning at 5 mm/s and moving between scans at 50 mm/s.
+
+# %%
+floor_um = 1000 * float(np.sqrt(sensor.variance_mm2(sensor.best_standoff_mm, 0.0, 0.0)))
+variants = [(r, 0.05) for r in range(4)] + [(3, slack) for slack in (0.02, 0.10, 0.20)]
+by_polish = []
+for rounds, slack in variants:
+    plan = scanplan.plan_part(part, sensor, scanplan.PlanOptions(polish_rounds=rounds, polish_slack=slack))
+    by_polish.append((plan.summary, scanplan.order_plan(plan, sensor).sequence["scan_time_s"]))
+
+print(f"sensor floor (d = {sensor.best_standoff_mm:.0f} mm, normal incidence): {floor_um:.3f} um")
+print(f"{'rounds':>6} {'slack':>6} {'traj':>5} {'vps':>5} {'scan s':>7} {'mean um':>8} {'worst um':>9} {'mean over floor':>16}")
+for (rounds, slack), (s, seconds) in zip(variants, by_polish):
+    mean_um = 1000 * s["mean_sigma_mm"]
+    print(f"{rounds:>6} {slack:>6.2f} {s['trajectories']:>5} {s['viewpoints']:>5} {seconds:>7.0f} {mean_um:>8.3f} "
+          f"{1000 * s['max_sigma_mm']:>9.3f} {mean_um / floor_um:>16.3f}")
+
+# %%
+fig, ax = plt.subplots(figsize=(7, 4))
+for (rounds, slack), (s, seconds) in zip(variants, by_polish):
+    ax.plot(seconds, 1000 * s["mean_sigma_mm"], "o" if slack == 0.05 else "s",
+            color="tab:blue" if slack == 0.05 else "tab:orange")
+    label = (f"{rounds} round" + "s" * (rounds != 1)) if slack == 0.05 else f"slack {slack:g}"
+    ax.annotate(label, (seconds, 1000 * s["mean_sigma_mm"]), textcoords="offset points", xytext=(5, 4), fontsize=8)
+ax.plot([], [], "o", color="tab:blue", label="0 to 3 rounds, slack 0.05")
+ax.plot([], [], "s", color="tab:orange", label="3 rounds, other slacks")
+ax.axhline(floor_um, color="tab:gray", linestyle=":", label="sensor floor")
+ax.set_xlabel("estimated scan time (s)")
+ax.set_ylabel("predicted mean sigma (um)")
+ax.legend()
+ax.set_title("sunglasses_lens.igs: polishing rounds and slack against scan time")
+plt.show()
+
+# %% [markdown]
+# Without polishing the lens is scanned in under a minute; each round then
+# adds stations and scan time for a mean sigma that falls by one to one and a
+# half percent a round: the last few percent above the floor cost several
+# times the scan time of the paper's passes. The slack is not monotone in
+# effect: a tighter one marks more cells, which merge into one large patch per
+# region (on this lens about 550 cells at 0.02 against 250, in several
+# patches, at 0.05), so each station serves a wider patch and buys less; a
+# looser one leaves more cells unpolished. Where scan time counts more than the last few
+# percent of accuracy, `polish_rounds=0` (`scanplan plan --polish 0`) or a
+# slack of 0.1 to 0.2 is the cheaper choice; the default asks for the best
+# accuracy the planner can find.
