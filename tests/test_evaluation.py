@@ -254,6 +254,10 @@ def test_cli_baseline_simulate_evaluate(tmp_path):
     assert out.exit_code == 0, out.output
     pc = read_cloud(cloud)
     assert len(pc) > 1000 and np.all(np.isfinite(pc.sigma_mm)) and np.all(pc.trajectory_id >= 0)
+    from scanplan.plan import read_plan
+
+    planned = {t.id for t in read_plan(plan).trajectories}
+    assert ("measured no point" in out.output) == (planned != set(pc.trajectory_id.tolist()))
     assert list((tmp_path / "img").glob("*.png"))
     out = runner.invoke(app, ["evaluate", str(cloud), part, "--json", "--max-points", "3000"])
     assert out.exit_code == 0, out.output

@@ -342,6 +342,21 @@ def test_range_images_and_their_files(nrcc, tmp_path):
         write_range_images(sim, tmp_path / "blocked", stem="scan")
 
 
+def test_trajectories_that_measure_nothing_are_named(nrcc):
+    face = z_plane_face()
+    mesh = grid_mesh([face])
+    # trajectory 4 sees the plane from 200 mm; 5 stands 400 mm off, beyond the depth of field; 7 looks away from it
+    poses = np.array([pose(0.0, 0.0, 200.0), pose(0.0, 0.0, 400.0), pose(0.0, 0.0, 200.0, theta=0.0)])
+    offsets = np.array([[-1.0, 1.0]] * 3)
+    sim = simulate_scans(nrcc, poses, offsets, [face], mesh, trajectory_ids=np.array([4, 5, 7]), seed=1,
+                         options=SimulationOptions(n_rays=64))
+    assert sorted(set(sim.cloud.trajectory_id.tolist())) == [4]
+    assert sim.empty_trajectories == [5, 7]
+    assert sim.rays_rejected > 0  # the far one's rays met the plane, outside the depth of field
+    images = range_images(sim)
+    assert not np.isfinite(images[5].range_mm).any() and not np.isfinite(images[7].range_mm).any()
+
+
 def test_cloud_ply_round_trip_and_foreign_files(tmp_path):
     rng = np.random.default_rng(0)
     n = 500

@@ -64,6 +64,12 @@ def simulate(
     write_cloud(output, sim.cloud, comment=f"simulated from {plan.name} and {part.name}, seed {seed}")
     typer.echo(f"wrote {output}: {len(sim.cloud)} points from {sim.rays_cast} rays "
                f"({sim.points_per_second:.0f} points/s)")
+    if sim.empty_trajectories:
+        ids = ", ".join(map(str, sim.empty_trajectories))
+        planned = len(set(sim.viewpoint_trajectory.tolist()))
+        typer.echo(f"{len(sim.empty_trajectories)} of {planned} trajectories measured "
+                   f"no point (ids {ids}): every ray missed the part or met it outside the depth of field or the "
+                   f"incidence limits")
     if images is not None:
         files = write_range_images(sim, images, stem=output.stem)
         typer.echo(f"wrote {len(files) // 2} range images to {images}")

@@ -179,6 +179,13 @@ class ScanSimulation:
         """Measured points per second of wall time."""
         return len(self.cloud) / self.seconds if self.seconds > 0 else math.inf
 
+    @property
+    def empty_trajectories(self) -> list[int]:
+        """Ids of the trajectories that measured no point: every ray missed, or met a
+        surface outside the depth of field or the incidence limits."""
+        planned = np.unique(self.viewpoint_trajectory)
+        return [int(t) for t in planned[~np.isin(planned, self.cloud.trajectory_id)]]
+
 
 def profile_offsets(scan_start_mm: float, scan_end_mm: float, spacing_mm: float) -> np.ndarray:
     """Travel offsets of the profiles along one scanning move.
