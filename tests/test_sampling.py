@@ -14,7 +14,7 @@ from scipy.stats import chi2
 from scanplan.errors import GeometryError
 from scanplan.geometry import conversion
 from scanplan.geometry.nurbs import NurbsSurface
-from scanplan.geometry.sampling import face_area, face_bbox, sample_face
+from scanplan.geometry.sampling import face_area, face_bbox, face_hull_box, sample_face
 from scanplan.geometry.trim import TrimmedDomain
 
 S2 = np.sqrt(0.5)
@@ -165,6 +165,21 @@ def test_bbox_of_trimmed_cylinder(tol):
     assert box[4] < RADIUS - 1.0
 
 
+def test_hull_box_holds_the_trimmed_face():
+    """The quarter cylinder trimmed to u <= 1/2 (0..45 degrees): the sub-patch's control net is the end points and
+    the middle point (R, R tan(22.5 deg)), so its box is the exact box, where the whole net reaches y = R."""
+    s = quarter_cylinder()
+    hull = face_hull_box(s, TrimmedDomain.rectangle(0, 0.5, 0.2, 0.6))
+    exact = np.array([RADIUS * S2, 0.0, 0.2 * HEIGHT, RADIUS, RADIUS * S2, 0.6 * HEIGHT])
+    np.testing.assert_allclose(hull, exact, atol=1e-6)  # the uv box is widened by 1e-9 of the domain
+    assert np.all(hull[:3] <= exact[:3]) and np.all(hull[3:] >= exact[3:])
+    assert s.control_points.reshape(-1, 3)[:, 1].max() == pytest.approx(RADIUS)
+    # a trim reaching past the surface's domain (parameters beyond it evaluate clamped): the whole net's box
+    wide = face_hull_box(s, TrimmedDomain.rectangle(-0.1, 1.1, 0.2, 0.6))
+    net = s.control_points.reshape(-1, 3)
+    np.testing.assert_allclose(wide[[0, 1, 3, 4]], [*net.min(axis=0)[:2], *net.max(axis=0)[:2]], atol=1e-12)
+
+
 def test_bbox_of_sphere_octant_and_plate():
     r = 30.0
     box = face_bbox(sphere_octant(r), TrimmedDomain.rectangle(0, 1, 0, 1), 1e-3)
@@ -174,3 +189,26 @@ def test_bbox_of_sphere_octant_and_plate():
     box = face_bbox(s, disk, 1e-3)
     # a flat face: the exact box of the polygon (the face as its trim polyline bounds it)
     np.testing.assert_allclose(box, [2, -13, 7, 18, 3, 7], atol=1e-9)
+
+
+@pytest.mark.parametrize("name", ["impeller.igs", "hammer.iges", "example_45_faces.iges", "sunglasses_lens.igs"])
+def test_part_box_is_the_union_of_its_faces_boxes(name):
+    """Second method: every face's box computed and united; the part's box, which skips the faces whose hull box
+    cannot widen it, must equal it to the last bit. The hull boxes hold each face's sampled points (the impeller's
+    trims reach past their surfaces' domains)."""
+    import warnings
+    from pathlib import Path
+
+    from scanplan.cad.part import load_part
+
+    path = Path(__file__).resolve().parents[1] / "data" / "parts" / name
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        part, again = load_part(path), load_part(path)
+    boxes = np.array([f.bbox_mm for f in again.faces])
+    np.testing.assert_array_equal(part.bbox_mm, np.concatenate([boxes[:, :3].min(axis=0), boxes[:, 3:].max(axis=0)]))
+    for face in part.faces:
+        hull = face_hull_box(face.surface, face.domain)
+        _, xyz = face.sample(64, seed=3)
+        slack = 1e-9 * np.linalg.norm(hull[3:] - hull[:3])
+        assert np.all(xyz >= hull[:3] - slack) and np.all(xyz <= hull[3:] + slack), face.id

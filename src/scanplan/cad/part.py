@@ -137,11 +137,33 @@ class Part:
 
     @cached_property
     def bbox_mm(self) -> np.ndarray:
-        """``(6,)`` bounding box of the trimmed faces, mm."""
+        """``(6,)`` bounding box of the trimmed faces, mm: the union of their ``bbox_mm``.
+
+        A face's box exceeds the face by at most its box tolerance
+        (:func:`scanplan.geometry.sampling.face_bbox`), and the face lies in its
+        control hull's box (:func:`scanplan.geometry.sampling.face_hull_box`). So a
+        face whose hull box, grown by that tolerance, lies inside the union of the
+        boxes found so far cannot widen the union, and its own box is not
+        computed: the faces are taken farthest-reaching hull first. The result is
+        the union of all the faces' boxes, to the last bit.
+        """
+        from scanplan.geometry.sampling import face_hull_box
+
         if not self.faces:
             return np.full(6, np.nan)
-        boxes = np.array([f.bbox_mm for f in self.faces])
-        return np.concatenate([boxes[:, :3].min(axis=0), boxes[:, 3:].max(axis=0)])
+        hulls = np.array([face_hull_box(f.surface, f.domain) for f in self.faces])
+        centre = 0.5 * (hulls[:, :3].min(axis=0) + hulls[:, 3:].max(axis=0))
+        reach = np.maximum(centre - hulls[:, :3], hulls[:, 3:] - centre)
+        reach = (reach / np.maximum(reach.max(axis=0), 1e-300)).max(axis=1)
+        lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+        for i in np.argsort(-reach, kind="stable"):
+            face = self.faces[i]
+            grow = 1.01 * face._bbox_tolerance
+            if np.all(hulls[i, :3] - grow >= lo) and np.all(hulls[i, 3:] + grow <= hi):
+                continue
+            box = face.bbox_mm
+            lo, hi = np.minimum(lo, box[:3]), np.maximum(hi, box[3:])
+        return np.concatenate([lo, hi])
 
     @property
     def diagonal_mm(self) -> float:

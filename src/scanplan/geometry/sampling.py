@@ -22,7 +22,7 @@ from scanplan.geometry.nurbs import NurbsSurface
 from scanplan.geometry.trim import TrimmedDomain
 from scanplan.geometry.triangulate import _check_positive
 
-__all__ = ["face_area", "sample_face", "face_bbox", "area_element"]
+__all__ = ["face_area", "sample_face", "face_bbox", "face_hull_box", "area_element"]
 
 # Radon's 7-point rule, exact for polynomials of degree 5 (barycentric points, weights summing to 1)
 _S15 = np.sqrt(15.0)
@@ -203,6 +203,34 @@ def face_bbox(surface: NurbsSurface, domain: TrimmedDomain, tolerance_mm: float)
         tri = bisect_triangles(tri, bad)
         xyz = np.vstack([xyz, surface_points(surface, tri.uv[n:, 0], tri.uv[n:, 1])])
     raise GeometryError(f"face_bbox: the box did not settle to {tol} mm after 60 refinement rounds")
+
+
+def face_hull_box(surface: NurbsSurface, domain: TrimmedDomain) -> np.ndarray:
+    """A box that holds the trimmed face: the control net's box of the sub-patch over the trims' uv bounds.
+
+    A NURBS patch with positive weights lies in the convex hull of its control
+    points (The NURBS Book, P4.4), so the box of the control net of the exact
+    sub-patch over the outer loop's parameter box (clipped to the surface's
+    domain: parameters beyond it evaluate clamped) holds every point of the face.
+    Costs one knot insertion per direction; larger than :func:`face_bbox` by
+    the control net's bulge.
+
+    Returns
+    -------
+    (6,) float, mm
+        ``[xmin, ymin, zmin, xmax, ymax, zmax]``.
+    """
+    from scanplan.geometry.refine import extract_surface
+
+    _check(surface, domain)
+    du0, du1, dv0, dv1 = surface.domain
+    u0, u1, v0, v1 = domain.bounds
+    # widened by a little more than the knot snapping of extract_surface may move an end inwards
+    mu, mv = 1e-9 * (du1 - du0), 1e-9 * (dv1 - dv0)
+    a, b, c, d = max(du0, u0 - mu), min(du1, u1 + mu), max(dv0, v0 - mv), min(dv1, v1 + mv)
+    patch = extract_surface(surface, a, b, c, d) if a < b and c < d else surface
+    ctrl = patch.control_points.reshape(-1, 3)
+    return np.concatenate([ctrl.min(axis=0), ctrl.max(axis=0)])
 
 
 # ---------------------------------------------------------------- internals
