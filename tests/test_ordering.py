@@ -133,15 +133,17 @@ def test_relaxation_is_feasible_for_its_constraints(solved):
         units = node_units(n_nodes)
         x = sol.x
         assert np.all(x >= -1e-9) and np.all(x <= 1 + 1e-9)
-        np.testing.assert_allclose(x.sum(axis=1), x.sum(axis=0), atol=1e-4)  # (4)
+        # to OSQP's tolerances (1e-5), summed over a node's or a unit's arcs once x is clipped to [0, 1]
+        atol = 1e-3
+        np.testing.assert_allclose(x.sum(axis=1), x.sum(axis=0), atol=atol)  # (4)
         into_unit = np.bincount(units, weights=x.sum(axis=0), minlength=units[-1] + 1)
-        np.testing.assert_allclose(into_unit, 1.0, atol=1e-4)  # (5)
+        np.testing.assert_allclose(into_unit, 1.0, atol=atol)  # (5)
         assert np.all(x[units[:, None] == units[None, :]] == 0)
         if n_nodes >= 5:  # (7) with three units or more
             both = np.zeros((units[-1] + 1,) * 2)
             np.add.at(both, (units[:, None].repeat(n_nodes, 1), units[None, :].repeat(n_nodes, 0)), x + x.T)
             np.fill_diagonal(both, 0)
-            assert both.max() <= 1 + 1e-4
+            assert both.max() <= 1 + atol
 
 
 def test_weak_duality_for_any_multipliers():

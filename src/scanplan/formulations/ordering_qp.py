@@ -318,13 +318,14 @@ class OrderingQP:
             self._problem  # noqa: B018 - the cached build
         return self
 
-    def solve(self, *, eps: float = 1e-6, max_iter: int = 20000) -> OrderingSolution:
+    def solve(self, *, eps: float = 1e-5, max_iter: int = 20000) -> OrderingSolution:
         """Solve (3)-(8) with OSQP and evaluate the bound (12) over all arcs.
 
         Parameters
         ----------
         eps : float
-            OSQP's absolute and relative tolerances.
+            OSQP's absolute and relative tolerances (section 5: the bound (12) holds
+            whatever they are, and the tour comes from rounding and local search).
         max_iter : int
             OSQP iterations, at most.
 
