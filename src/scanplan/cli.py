@@ -5,6 +5,7 @@ Errors a user can cause print one line on stderr and exit with status 2.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
 import warnings
@@ -177,7 +178,9 @@ def plan(
         elif occlusion:
             note = ("the moves between scans are not checked for collisions in the machine frame: "
                     "run `scanplan order PLAN.json --scene SCENE.toml` with the scene in that frame")
-        result = order_plan(result, sens, scene=built)
+        what = f"ordering {len(result.trajectories)} trajectories" + (" and the moves between them" if built else "")
+        with console.status(what) if not quiet else contextlib.nullcontext():
+            result = order_plan(result, sens, scene=built)
     result.write_json(output)
     if csv is not None:
         result.write_csv(csv)
