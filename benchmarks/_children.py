@@ -15,12 +15,18 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
+import os
 import subprocess
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def refusal(exc: Exception) -> str:
+    """An error's message for a table row, with the checkout's paths relative to it."""
+    return str(exc).replace(f"{ROOT}{os.sep}", "")
 
 
 def run_child(script: str, name: str, timeout: float) -> dict:

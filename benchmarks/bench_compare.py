@@ -21,11 +21,10 @@ and writes the ``bench_compare`` section of ``benchmarks/RESULTS.md``.
 
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
 
-from _children import per_part, stored_note
+from _children import per_part, refusal, stored_note
 from _results import write_section
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -61,7 +60,7 @@ def one(name: str) -> dict:
     try:
         result = compare(part, load_sensor("nrcc"), seed=0)
     except ScanplanError as exc:
-        return {"part": name, "faces": len(part.faces), "refused": str(exc).replace(f"{ROOT}{os.sep}", "")}
+        return {"part": name, "faces": len(part.faces), "refused": refusal(exc)}
     out = {"part": name, "faces": len(part.faces), "seconds": time.perf_counter() - tic, **result.to_json()}
     return out
 

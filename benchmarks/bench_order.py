@@ -15,11 +15,10 @@ writes the ``bench_order`` section of ``benchmarks/RESULTS.md``.
 
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
 
-from _children import per_part
+from _children import per_part, refusal
 from _results import write_section
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -48,7 +47,7 @@ def one(name: str) -> dict:
         plans = {"strategy": plan_part(part, sensor, PlanOptions()),
                  "baseline": naive_plan(part, sensor, PlanOptions(reach="none"))}
     except ScanplanError as exc:
-        return {**out, "refused": str(exc).replace(f"{ROOT}{os.sep}", "")}
+        return {**out, "refused": refusal(exc)}
     for key, plan in plans.items():
         tic = time.perf_counter()
         ordered = order_plan(plan, sensor)

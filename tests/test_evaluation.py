@@ -20,6 +20,7 @@ import pytest
 from analytic_faces import plane_face
 from scanplan.cad.part import Part, load_part
 from scanplan.cloud import PointCloud, read_cloud
+from scanplan.plan import read_plan
 from scanplan.evaluation import (
     EvaluationOptions,
     evaluate,
@@ -254,8 +255,6 @@ def test_cli_baseline_simulate_evaluate(tmp_path):
     assert out.exit_code == 0, out.output
     pc = read_cloud(cloud)
     assert len(pc) > 1000 and np.all(np.isfinite(pc.sigma_mm)) and np.all(pc.trajectory_id >= 0)
-    from scanplan.plan import read_plan
-
     planned = {t.id for t in read_plan(plan).trajectories}
     assert ("measured no point" in out.output) == (planned != set(pc.trajectory_id.tolist()))
     assert list((tmp_path / "img").glob("*.png"))
