@@ -20,6 +20,7 @@ import pytest
 
 from scanplan.errors import PlanFileError, PlanningError
 from scanplan.formulations.ordering_qp import (
+    QP_SOLVERS,
     OrderingQP,
     candidate_arcs,
     local_search,
@@ -95,12 +96,13 @@ def instances():
 INSTANCES = instances()
 
 
-@pytest.fixture(scope="module")
-def solved():
+@pytest.fixture(scope="module", params=QP_SOLVERS)
+def solved(request):
     rows = []
     for cost in INSTANCES:
-        sol = OrderingQP(cost).solve()
-        rows.append((cost, sol, relax(cost), order_nodes(cost), brute_force(cost)))
+        sol = OrderingQP(cost).solve(solver=request.param)
+        rows.append((cost, sol, relax(cost, solver=request.param), order_nodes(cost, solver=request.param),
+                     brute_force(cost)))
     return rows
 
 
@@ -133,7 +135,8 @@ def test_relaxation_is_feasible_for_its_constraints(solved):
         units = node_units(n_nodes)
         x = sol.x
         assert np.all(x >= -1e-9) and np.all(x <= 1 + 1e-9)
-        # to OSQP's tolerances (1e-5), summed over a node's or a unit's arcs once x is clipped to [0, 1]
+        # to OSQP's tolerances (1e-5; Clarabel's are 1e-8), summed over a node's or a unit's arcs once
+        # x is clipped to [0, 1]
         atol = 1e-3
         np.testing.assert_allclose(x.sum(axis=1), x.sum(axis=0), atol=atol)  # (4)
         into_unit = np.bincount(units, weights=x.sum(axis=0), minlength=units[-1] + 1)
@@ -170,6 +173,7 @@ def test_candidate_arcs_keep_a_valid_bound():
         assert qp.solve().bound_s <= best + 1e-7
         priced = relax(cost, full_arcs_limit=3, candidate_units=2)
         assert priced.arcs >= qp.arcs.shape[0] and priced.bound_s <= best + 1e-7
+        assert 2 <= priced.rounds <= 8  # priced at least once, within the round limit
 
 
 def test_disconnected_successors_give_a_subtour_row():
@@ -184,11 +188,35 @@ def test_disconnected_successors_give_a_subtour_row():
     assert violated_subtours(x).shape == (0, 9)
 
 
-def test_unfinished_solve_is_a_status_with_a_valid_bound():
+def test_solvers_agree_on_the_relaxation():
+    # (3)-(8) is strictly convex: one optimum, which the interior-point and the ADMM solver must both find
+    for cost in INSTANCES[3:15]:
+        inner = OrderingQP(cost).solve(solver="clarabel")
+        admm = OrderingQP(cost).solve(solver="osqp", eps=1e-7)
+        assert inner.status == admm.status == "optimal"
+        assert inner.objective == pytest.approx(admm.objective, rel=1e-5, abs=1e-6)
+        np.testing.assert_allclose(inner.x, admm.x, atol=1e-3)
+        assert inner.bound_s == pytest.approx(admm.bound_s, rel=1e-3, abs=1e-6)
+
+
+@pytest.mark.parametrize("solver", QP_SOLVERS)
+def test_unfinished_solve_is_a_status_with_a_valid_bound(solver):
     cost = next(c for c in INSTANCES if c.shape[0] >= 11)
-    sol = OrderingQP(cost).solve(max_iter=1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the status says it, not a warning
+        sol = OrderingQP(cost).solve(solver=solver, max_iter=1)
     assert sol.status == "iteration_limit"
     assert sol.bound_s <= brute_force(cost) + 1e-9
+
+
+def test_unknown_solver_is_refused():
+    cost = INSTANCES[5]
+    with pytest.raises(PlanningError, match="clarabel, osqp"):
+        OrderingQP(cost).solve(solver="gurobi")
+    with pytest.raises(PlanningError, match="max_iter"):
+        OrderingQP(cost).solve(max_iter=0)
+    with pytest.raises(PlanningError, match="qp_solver"):
+        OrderOptions(qp_solver="OSQP")
 
 
 def test_collinear_intervals_are_swept():

@@ -226,6 +226,7 @@ def order(
     part: Optional[Path] = typer.Option(None, "--part", help="IGES file of the scene's part (default: the plan's part path)"),
     home: Optional[str] = typer.Option(None, "--home", help="head position before the first scan, X,Y,Z in mm (default: free start)"),
     turn_speed: Optional[float] = typer.Option(None, "--turn-speed", help="turn rate of the head, deg/s (default: turns not timed)"),
+    qp_solver: str = typer.Option("clarabel", "--qp-solver", help="solver of the ordering QP: clarabel (interior point) or osqp (ADMM)"),
 ) -> None:
     """Order the plan's trajectories to reduce travel (the ordering QP); writes the plan in execution order."""
     import numpy as np
@@ -235,7 +236,7 @@ def order(
     from scanplan.sensor import load_sensor
 
     pl = read_plan(plan)
-    options = OrderOptions(home_mm=_home(home), turn_speed_deg_s=turn_speed)
+    options = OrderOptions(home_mm=_home(home), turn_speed_deg_s=turn_speed, qp_solver=qp_solver)
     built = None
     if scene is not None:
         from scanplan.visibility.scene import Scene, read_scene_objects

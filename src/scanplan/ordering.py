@@ -28,7 +28,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from scanplan.errors import PlanningError
-from scanplan.formulations.ordering_qp import Tour, order_nodes
+from scanplan.formulations.ordering_qp import QP_SOLVERS, Tour, order_nodes
 from scanplan.frames import viewpoint_frames
 from scanplan.plan import Plan, Trajectory, _r
 
@@ -50,6 +50,8 @@ class OrderOptions:
         Sampling step and clearance of the collision-free moves (with a scene only).
     max_iter : int
         Transit QP solves per move, at most (with a scene only).
+    qp_solver : {"clarabel", "osqp"}
+        Solver of the ordering QP (``formulations/ordering_qp.md`` section 5).
     """
 
     home_mm: tuple[float, float, float] | None = None
@@ -57,6 +59,7 @@ class OrderOptions:
     step_mm: float = 1.0
     margin_mm: float = 2.0
     max_iter: int = 25
+    qp_solver: str = "clarabel"
 
     def __post_init__(self) -> None:
         if self.home_mm is not None:
@@ -71,6 +74,8 @@ class OrderOptions:
                 raise PlanningError(f"OrderOptions.{name}: expected a value > 0, got {getattr(self, name)!r}")
         if isinstance(self.max_iter, bool) or not isinstance(self.max_iter, int) or self.max_iter < 1:
             raise PlanningError(f"OrderOptions.max_iter: expected an integer >= 1, got {self.max_iter!r}")
+        if self.qp_solver not in QP_SOLVERS:
+            raise PlanningError(f"OrderOptions.qp_solver: expected one of {', '.join(QP_SOLVERS)}, got {self.qp_solver!r}")
 
 
 def scan_segments(plan: Plan) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -188,7 +193,7 @@ def plan_tour(plan: Plan, sensor, options: OrderOptions | None = None) -> Tour:
     starts, ends, fs, fe = node_geometry(plan)
     cost = transition_costs(starts, ends, fs, fe, travel_speed_mm_s=sensor.travel_speed_mm_s,
                             turn_speed_deg_s=opts.turn_speed_deg_s, home_mm=opts.home_mm)
-    return order_nodes(cost)
+    return order_nodes(cost, solver=opts.qp_solver)
 
 
 def _travel(plan: Plan, sensor, opts: OrderOptions) -> tuple[float, float]:

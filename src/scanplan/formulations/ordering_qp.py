@@ -14,7 +14,7 @@ A tour is an open path ``[0, p_1, .., p_n]``: the depot, then one node of each
 trajectory in execution order.
 
 :class:`OrderingQP` is the program (equations 3 to 8), built once and solved
-by cvxpy with OSQP; :func:`relax` solves it in rounds, pricing arcs and adding
+by cvxpy with Clarabel (or OSQP); :func:`relax` solves it in rounds, pricing arcs and adding
 subtour rows (section 5); :func:`lower_bound` evaluates the bound (10)-(12) from any
 multipliers; :func:`round_to_path` and :func:`local_search` make and improve
 a tour (sections 6 and 7); :func:`order_nodes` runs the whole method.
@@ -23,6 +23,7 @@ a tour (sections 6 and 7); :func:`order_nodes` runs the whole method.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, replace
 from functools import cached_property
 
@@ -31,6 +32,7 @@ import numpy as np
 from scanplan.errors import MissingDependency, PlanningError, SolverError
 
 __all__ = [
+    "QP_SOLVERS",
     "OrderingQP",
     "OrderingSolution",
     "relax",
@@ -50,6 +52,7 @@ __all__ = [
 
 _STATUS = {"optimal": "optimal", "optimal_inaccurate": "optimal", "infeasible": "infeasible",
            "infeasible_inaccurate": "infeasible", "user_limit": "iteration_limit"}
+QP_SOLVERS = ("clarabel", "osqp")  # through cvxpy (section 5), the default first
 
 
 def flip(nodes: np.ndarray | int) -> np.ndarray | int:
@@ -82,16 +85,18 @@ def _check_cost(cost) -> np.ndarray:
     if c.ndim != 2 or c.shape[0] != c.shape[1] or c.shape[0] % 2 != 1:
         raise PlanningError(f"ordering: cost: expected a square (2 n + 1, 2 n + 1) matrix, got shape {c.shape}")
     mask = arc_mask(c.shape[0])
-    if not np.all(np.isfinite(c[mask])) or np.any(c[mask] < 0):
-        raise PlanningError("ordering: cost: expected finite, non-negative costs on every arc")
+    with np.errstate(invalid="ignore"):
+        if np.any(mask & ~(np.isfinite(c) & (c >= 0))):
+            raise PlanningError("ordering: cost: expected finite, non-negative costs on every arc")
     n = c.shape[0] // 2
     if n >= 2:
-        inner = mask.copy()
-        inner[0, :] = inner[:, 0] = False
-        f = flip(np.arange(c.shape[0]))
-        mirrored = c[f][:, f].T  # mirrored[u, v] = c[flip v, flip u]
-        err = np.max(np.abs(mirrored - c)[inner])
-        if err > 1e-9 * max(1.0, float(np.max(c[mask]))):
+        # blocks[i, a, j, b] = c[1 + 2 i + a, 1 + 2 j + b], and flip(1 + 2 i + a) = 1 + 2 i + (1 - a), so
+        # mirrored[i, a, j, b] = c[flip v, flip u] = blocks[j, 1 - b, i, 1 - a]
+        blocks = c[1:, 1:].reshape(n, 2, n, 2)
+        diff = np.abs(blocks[:, ::-1, :, ::-1].transpose(2, 3, 0, 1) - blocks)
+        diff[np.arange(n), :, np.arange(n), :] = 0.0  # no arcs inside a trajectory
+        err = float(diff.max())
+        if err > 1e-9 * max(1.0, float(np.max(c, where=mask, initial=0.0))):
             raise PlanningError(f"ordering: cost: expected cost[flip v, flip u] == cost[u, v] (equation 1), off by {err:.3g}")
     c[~mask] = 0.0
     c.setflags(write=False)
@@ -107,7 +112,7 @@ class OrderingSolution:
     status : str
         ``"optimal"``, ``"iteration_limit"``, ``"infeasible"`` or ``"solver_error"``.
     x : (N, N) float in [0, 1]
-        Fractional successors (zeros where OSQP returned none).
+        Fractional successors (zeros where the solver returned none).
     bound_s : float, s
         Lower bound (12) on every tour's cost, at least 0; ``-inf`` where no multipliers came back.
     objective : float
@@ -169,9 +174,10 @@ def reduced_costs(cost: np.ndarray, pi: np.ndarray, rho: np.ndarray, nu: np.ndar
     sym = nu + nu.T
     sigma = np.maximum(np.asarray(sigma, dtype=float).reshape(-1), 0.0)
     r = cost / c_ref + pi[:, None] - pi[None, :] - rho[units][None, :] + sym[units[:, None], units[None, :]]
-    if sigma.size:
-        m = np.asarray(subtours, dtype=float).reshape(sigma.size, n_nodes)
-        r = r - (m.T * sigma) @ (1.0 - m)
+    active = sigma > 0  # rows whose multiplier is 0 add nothing to (9)
+    if np.any(active):
+        m = np.asarray(subtours, dtype=bool).reshape(sigma.size, n_nodes)[active].astype(float)
+        r -= (m.T * sigma[active]) @ (1.0 - m)
     r[~arc_mask(n_nodes)] = np.nan
     return r, float(np.sum(rho) - np.sum(nu) + np.sum(sigma))
 
@@ -197,6 +203,12 @@ def lower_bound(cost: np.ndarray, pi: np.ndarray, rho: np.ndarray, nu: np.ndarra
     if subtours is None or sigma is None:
         subtours, sigma = np.zeros((0, n_nodes), dtype=bool), np.zeros(0)
     reduced, base = reduced_costs(cost, pi, rho, nu, subtours, sigma, c_ref=c_ref)
+    return _bound(reduced, base, mu=mu, c_ref=c_ref)
+
+
+def _bound(reduced: np.ndarray, base: float, *, mu: float, c_ref: float) -> float:
+    """(10)-(12) from the reduced costs (9) and the constant ``K``, s."""
+    n_nodes = reduced.shape[0]
     r = reduced[arc_mask(n_nodes)]
     g0 = base + float(np.minimum(r, 0.0).sum())
     xs = np.clip(-r / mu, 0.0, 1.0)
@@ -244,7 +256,7 @@ class OrderingQP:
     Notes
     -----
     :meth:`build` makes the cvxpy problem once (cached); :meth:`solve` solves it
-    with OSQP and never raises on an infeasible or unfinished solve: the status
+    with Clarabel or OSQP and never raises on an infeasible or unfinished solve: the status
     says so. :func:`relax` runs the rounds of section 5 (pricing, subtour rows).
     """
 
@@ -302,7 +314,8 @@ class OrderingQP:
         pair_id, pair_row = np.unique(lo * n_units + hi, return_inverse=True)
         x = cp.Variable(m)
         c = self.cost[u, v] / self.c_ref
-        rows = {"flow": flow @ x == 0, "unit": inflow @ x == 1, "lower": x >= 0, "upper": x <= 1}  # (4), (5), (6)
+        # (4), (5), and (6) as x >= 0 alone: every arc enters one unit, so (5) bounds it by 1 (section 3)
+        rows = {"flow": flow @ x == 0, "unit": inflow @ x == 1, "lower": x >= 0}
         if self.n >= 2:
             cut = sp.csr_matrix((np.ones(m), (pair_row.reshape(-1), cols)), shape=(pair_id.size, m))
             rows["two_cycle"] = cut @ x <= 1  # (7)
@@ -318,16 +331,21 @@ class OrderingQP:
             self._problem  # noqa: B018 - the cached build
         return self
 
-    def solve(self, *, eps: float = 1e-5, max_iter: int = 20000) -> OrderingSolution:
-        """Solve (3)-(8) with OSQP and evaluate the bound (12) over all arcs.
+    def solve(self, *, solver: str = "clarabel", eps: float | None = None, max_iter: int | None = None) -> OrderingSolution:
+        """Solve (3)-(8) and evaluate the bound (12) over all arcs.
 
         Parameters
         ----------
-        eps : float
-            OSQP's absolute and relative tolerances (section 5: the bound (12) holds
-            whatever they are, and the tour comes from rounding and local search).
-        max_iter : int
-            OSQP iterations, at most.
+        solver : {"clarabel", "osqp"}
+            The interior-point solver Clarabel or the ADMM solver OSQP, through cvxpy
+            (section 5).
+        eps : float, optional
+            The solver's tolerances: Clarabel's gap and feasibility tolerances
+            (1e-8 by default), OSQP's absolute and relative ones (1e-5). The bound
+            (12) holds whatever they are, and the tour comes from rounding and
+            local search.
+        max_iter : int, optional
+            Iterations, at most (200 for Clarabel, 20 000 for OSQP by default).
 
         Returns
         -------
@@ -335,18 +353,23 @@ class OrderingQP:
 
         Raises
         ------
+        PlanningError
+            An unknown solver.
         SolverError
-            OSQP crashed.
+            The solver crashed.
         """
+        name, options = _solver_options(solver, eps, max_iter)
         n_nodes = self.cost.shape[0]
         if self.n <= 1:
             return self._trivial()
         cp = _cvxpy()
         problem, x, rows, pair_id = self._problem
         try:
-            problem.solve(solver=cp.OSQP, eps_abs=eps, eps_rel=eps, max_iter=max_iter, polishing=True, warm_start=False)
+            with warnings.catch_warnings():  # an inexact or unfinished solve is reported by the status
+                warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning)
+                problem.solve(solver=name, **options)
         except cp.error.SolverError as exc:
-            raise SolverError(f"OrderingQP: OSQP failed: {exc}") from None
+            raise SolverError(f"OrderingQP: {name} failed: {exc}") from None
         status = _STATUS.get(problem.status, "solver_error")
         xs = np.zeros((n_nodes, n_nodes))
         if x.value is not None:
@@ -364,9 +387,8 @@ class OrderingQP:
             # the unit rows' y is -rho (equation 9 writes rho (1 - in_k)); y >= 0 of G x <= 1 and
             # of D x >= 1 enter as + nu G x and - sigma D x
             pi, rho = np.asarray(rows["flow"].dual_value, dtype=float), -np.asarray(rows["unit"].dual_value, dtype=float)
-            bound = max(0.0, lower_bound(self.cost, pi, rho, nu, mu=self.mu, c_ref=self.c_ref,
-                                         subtours=self.subtours, sigma=sigma))
-            reduced, _ = reduced_costs(self.cost, pi, rho, nu, self.subtours, sigma, c_ref=self.c_ref)
+            reduced, base = reduced_costs(self.cost, pi, rho, nu, self.subtours, sigma, c_ref=self.c_ref)
+            bound = max(0.0, _bound(reduced, base, mu=self.mu, c_ref=self.c_ref))
         value = float(problem.value) if problem.value is not None and np.isfinite(problem.value) else math.nan
         return OrderingSolution(status, xs, bound, value, int(self.arcs.shape[0]), int(self.subtours.shape[0]), reduced)
 
@@ -380,6 +402,24 @@ class OrderingQP:
         best = 1 if self.cost[0, 1] <= self.cost[0, 2] else 2
         xs[0, best] = xs[best, 0] = 1.0
         return OrderingSolution("optimal", xs, float(self.cost[0, best]), float(self.cost[0, best] / self.c_ref), 2, 0, nan)
+
+
+def _solver_options(solver: str, eps: float | None, max_iter: int | None) -> tuple[str, dict]:
+    """cvxpy's name of a solver of (3)-(8) and its options (section 5)."""
+    if solver not in QP_SOLVERS:
+        raise PlanningError(f"ordering QP: solver: expected one of {', '.join(QP_SOLVERS)}, got {solver!r}")
+    if eps is not None and not (isinstance(eps, (int, float)) and 0 < eps < 1):
+        raise PlanningError(f"ordering QP: eps: expected a tolerance in (0, 1), got {eps!r}")
+    if max_iter is not None and (isinstance(max_iter, bool) or not isinstance(max_iter, int) or max_iter < 1):
+        raise PlanningError(f"ordering QP: max_iter: expected an integer >= 1, got {max_iter!r}")
+    if solver == "osqp":
+        tol = 1e-5 if eps is None else float(eps)
+        return "OSQP", {"eps_abs": tol, "eps_rel": tol, "max_iter": max_iter or 20000, "polishing": True,
+                        "warm_start": False}
+    tol = 1e-8 if eps is None else float(eps)
+    # one thread: the factorisation, and with it the plan, is the same on every machine
+    return "CLARABEL", {"tol_gap_abs": tol, "tol_gap_rel": tol, "tol_feas": tol, "max_iter": max_iter or 200,
+                        "max_threads": 1}
 
 
 def violated_subtours(x: np.ndarray, *, thresholds=(1e-6, 0.2, 0.5), tol: float = 1e-3) -> np.ndarray:
@@ -420,7 +460,7 @@ def violated_subtours(x: np.ndarray, *, thresholds=(1e-6, 0.2, 0.5), tol: float 
 
 
 def relax(cost: np.ndarray, *, mu: float = 0.01, full_arcs_limit: int = 30, candidate_units: int = 10,
-          rounds: int = 8, max_new_arcs: int = 20) -> OrderingSolution:
+          rounds: int = 8, max_new_arcs: int = 20, solver: str = "clarabel") -> OrderingSolution:
     """The relaxation by rounds: solve, price arcs, add violated subtour rows, solve again (section 5).
 
     Parameters
@@ -435,6 +475,8 @@ def relax(cost: np.ndarray, *, mu: float = 0.01, full_arcs_limit: int = 30, cand
         QP solves, at most.
     max_new_arcs : int
         Arcs of negative reduced cost added per node and round, at most (the most negative).
+    solver : {"clarabel", "osqp"}
+        As for :meth:`OrderingQP.solve`.
 
     Returns
     -------
@@ -448,7 +490,7 @@ def relax(cost: np.ndarray, *, mu: float = 0.01, full_arcs_limit: int = 30, cand
     subtours = np.zeros((0, n_nodes), dtype=bool)
     best, sol = -math.inf, None
     for k in range(max(int(rounds), 1)):
-        sol = OrderingQP(c, arcs=arcs, subtours=subtours, mu=mu).solve()
+        sol = OrderingQP(c, arcs=arcs, subtours=subtours, mu=mu).solve(solver=solver)
         best = max(best, sol.bound_s)
         if n <= 1 or sol.status not in ("optimal", "iteration_limit"):
             break
@@ -457,9 +499,10 @@ def relax(cost: np.ndarray, *, mu: float = 0.01, full_arcs_limit: int = 30, cand
             have = np.zeros((n_nodes, n_nodes), dtype=bool)
             have[arcs[:, 0], arcs[:, 1]] = True
             r = np.where(have | ~arc_mask(n_nodes), np.inf, np.nan_to_num(sol.reduced, nan=np.inf))
-            order = np.argsort(r, axis=1, kind="stable")[:, :max_new_arcs]
-            rows = np.repeat(np.arange(n_nodes), order.shape[1])
-            cols = order.ravel()
+            top = min(int(max_new_arcs), n_nodes - 1)
+            most = np.argpartition(r, top - 1, axis=1)[:, :top]  # the most negative of each row, in no order
+            rows = np.repeat(np.arange(n_nodes), top)
+            cols = most.ravel()
             neg = r[rows, cols] < -1e-9
             if np.any(neg):
                 arcs = np.vstack([arcs, np.column_stack([rows[neg], cols[neg]])])
@@ -671,14 +714,14 @@ class Tour:
 
 
 def order_nodes(cost: np.ndarray, *, rounds: int = 8, full_arcs_limit: int = 30, candidate_units: int = 10,
-                mu: float = 0.01) -> Tour:
+                mu: float = 0.01, solver: str = "clarabel") -> Tour:
     """Order trajectories: the relaxation, rounding, local search from it and from file order (sections 3 to 7).
 
     Parameters
     ----------
     cost : (2 n + 1, 2 n + 1) float, s
         Transition costs over nodes (module docstring).
-    rounds, full_arcs_limit, candidate_units, mu
+    rounds, full_arcs_limit, candidate_units, mu, solver
         As for :func:`relax`.
 
     Returns
@@ -687,7 +730,8 @@ def order_nodes(cost: np.ndarray, *, rounds: int = 8, full_arcs_limit: int = 30,
     """
     c = _check_cost(cost)
     n = c.shape[0] // 2
-    solution = relax(c, mu=mu, full_arcs_limit=full_arcs_limit, candidate_units=candidate_units, rounds=rounds)
+    solution = relax(c, mu=mu, full_arcs_limit=full_arcs_limit, candidate_units=candidate_units, rounds=rounds,
+                     solver=solver)
     file_order = np.r_[0, 1 + 2 * np.arange(n)].astype(np.int64)
     candidates = [local_search(file_order, c)]
     if solution.status in ("optimal", "iteration_limit"):
