@@ -255,7 +255,7 @@ class OrderingQP:
 
     Notes
     -----
-    :meth:`build` makes the cvxpy problem once (cached); :meth:`solve` solves it
+    :meth:`build` makes the program's rows once (cached); :meth:`solve` solves it
     with Clarabel or OSQP and never raises on an infeasible or unfinished solve: the status
     says so. :func:`relax` runs the rounds of section 5 (pricing, subtour rows).
     """
@@ -298,7 +298,8 @@ class OrderingQP:
         return float(c.mean()) if c.size else 1.0
 
     @cached_property
-    def _problem(self):
+    def _program(self):
+        """The objective (3), the variable, the rows (4)-(8) by name, and the unit pairs of (7)."""
         cp = _cvxpy()
         import scipy.sparse as sp
 
@@ -314,21 +315,19 @@ class OrderingQP:
         pair_id, pair_row = np.unique(lo * n_units + hi, return_inverse=True)
         x = cp.Variable(m)
         c = self.cost[u, v] / self.c_ref
-        # (4), (5), and (6) as x >= 0 alone: every arc enters one unit, so (5) bounds it by 1 (section 3)
-        rows = {"flow": flow @ x == 0, "unit": inflow @ x == 1, "lower": x >= 0}
+        rows = {"flow": flow @ x == 0, "unit": inflow @ x == 1, "lower": x >= 0, "upper": x <= 1}  # (4), (5), (6)
         if self.n >= 2:
             cut = sp.csr_matrix((np.ones(m), (pair_row.reshape(-1), cols)), shape=(pair_id.size, m))
             rows["two_cycle"] = cut @ x <= 1  # (7)
         if self.subtours.shape[0]:
             leaves = (self.subtours[:, u] & ~self.subtours[:, v]).astype(float)
             rows["subtour"] = sp.csr_matrix(leaves) @ x >= 1  # (8)
-        problem = cp.Problem(cp.Minimize(c @ x + 0.5 * self.mu * cp.sum_squares(x)), list(rows.values()))
-        return problem, x, rows, pair_id
+        return cp.Minimize(c @ x + 0.5 * self.mu * cp.sum_squares(x)), x, rows, pair_id
 
     def build(self) -> "OrderingQP":
-        """Build the cvxpy problem (once); returns ``self``."""
+        """Build the program's variable and rows (once); returns ``self``."""
         if self.n >= 1:
-            self._problem  # noqa: B018 - the cached build
+            self._program  # noqa: B018 - the cached build
         return self
 
     def solve(self, *, solver: str = "clarabel", eps: float | None = None, max_iter: int | None = None) -> OrderingSolution:
@@ -363,7 +362,10 @@ class OrderingQP:
         if self.n <= 1:
             return self._trivial()
         cp = _cvxpy()
-        problem, x, rows, pair_id = self._problem
+        objective, x, rows, pair_id = self._program
+        # x <= 1 follows from (5) and x >= 0 (section 3): Clarabel is faster without those rows, OSQP's
+        # ADMM converges faster with them (section 5)
+        problem = cp.Problem(objective, [row for key, row in rows.items() if key != "upper" or name == "OSQP"])
         try:
             with warnings.catch_warnings():  # an inexact or unfinished solve is reported by the status
                 warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning)
