@@ -94,7 +94,8 @@ def main() -> None:
         "on the shortest tour, valid whatever the solver's accuracy; gap = (tour - bound) / tour. The relaxation "
         "(assignment with direction choice, two-cycle rows, subtour rows from connected components, arcs priced in "
         "by rounds) misses connected fractional subtours, so the gap is an upper limit on the tour's excess over the "
-        "optimum, not its measure. Ordering: wall time of order_plan, planning excluded."
+        "optimum, not its measure. Ordering: wall time of order_plan with its default QP solver (Clarabel; "
+        "formulations/ordering_qp.md section 5), planning excluded."
     )
     print(md)
     write_section("bench_order", md, notes)
