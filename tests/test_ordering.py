@@ -322,7 +322,7 @@ def test_ordered_plan_round_trips_and_is_deterministic(plans, tmp_path):
     path = tmp_path / "ordered.json"
     ordered.write_json(path)
     back = read_plan(path)
-    assert back == ordered and back.schema_version == "1.1"
+    assert back == ordered and back.schema_version == "1.2" and back.sequence["qp_solver"] == "clarabel"
     assert back.to_json() == path.read_text()
     assert order_plan(plan, SENSOR, options=OrderOptions(home_mm=(0.0, 0.0, 400.0))).to_json() == path.read_text()
     assert order_plan(back, SENSOR).trajectories == order_plan(back, SENSOR).trajectories
@@ -337,7 +337,19 @@ def test_plan_versions(plans):
     ordered["schema_version"] = "1.0"
     with pytest.raises(PlanFileError, match="sequence"):
         Plan.from_json_dict(ordered)
-    ordered["schema_version"] = "1.1"
+    ordered["schema_version"] = "1.1"  # a 1.1 sequence does not record the QP's solver
+    with pytest.raises(PlanFileError, match="sequence/qp_solver"):
+        Plan.from_json_dict(ordered)
+    older = {**ordered, "sequence": {k: v for k, v in ordered["sequence"].items() if k != "qp_solver"}}
+    back = Plan.from_json_dict(older)  # read, and written back as it was
+    assert back.schema_version == "1.1" and json.loads(back.to_json()) == older
+    ordered["schema_version"] = "1.2"
+    with pytest.raises(PlanFileError, match="sequence/qp_solver"):
+        Plan.from_json_dict({**older, "schema_version": "1.2"})
+    ordered["sequence"]["qp_solver"] = "gurobi"
+    with pytest.raises(PlanFileError, match="sequence/qp_solver"):
+        Plan.from_json_dict(ordered)
+    ordered["sequence"]["qp_solver"] = "osqp"
     ordered["sequence"]["gap"] = "small"
     with pytest.raises(PlanFileError, match="sequence/gap"):
         Plan.from_json_dict(ordered)

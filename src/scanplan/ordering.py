@@ -13,8 +13,8 @@ the ordering QP, rounding and local search.
 order: viewpoint indices, trajectory ids and stations renumbered, a reversed
 trajectory with its viewpoints reversed and each scanning move run backwards
 (``scan_start_mm`` and ``scan_end_mm`` swapped, so the plan file still means
-"move from start to end"), and a ``sequence`` record (plan schema 1.1) with
-the tour's cost, the relaxation's bound, the gap, the travel and the
+"move from start to end"), and a ``sequence`` record (plan schema 1.2) with
+the tour's cost, the QP's solver, the relaxation's bound, the gap, the travel and the
 estimated scan time. Given a scene, every move between consecutive scans is
 made collision-free (:func:`scanplan.planning.moves.plan_move`) and its
 waypoints are stored in the sequence.
@@ -268,7 +268,7 @@ def order_plan(plan: Plan, sensor, *, scene=None, options: OrderOptions | None =
     Returns
     -------
     Plan
-        Schema 1.1, with ``sequence``: ``tour_cost_s`` (transition time, equation 2),
+        Schema 1.2, with ``sequence``: ``qp_solver``, ``tour_cost_s`` (transition time, equation 2),
         ``bound_s`` and ``gap`` (equation 12; ``None`` where the QP gave no bound),
         ``file_order_tour_cost_s``, ``travel_mm`` and ``scan_time_s`` of the ordered
         plan and ``file_order_travel_mm``, ``file_order_scan_time_s`` of the input's
@@ -304,6 +304,7 @@ def order_plan(plan: Plan, sensor, *, scene=None, options: OrderOptions | None =
         "turn_speed_deg_s": None if opts.turn_speed_deg_s is None else _r(opts.turn_speed_deg_s),
         "qp_status": tour.status,
         "qp_rounds": tour.rounds,
+        "qp_solver": opts.qp_solver,
         "tour_cost_s": _r(tour.cost_s),
         "bound_s": _r(tour.bound_s) if math.isfinite(tour.bound_s) else None,
         "gap": None if gap is None else _r(gap),
@@ -316,4 +317,4 @@ def order_plan(plan: Plan, sensor, *, scene=None, options: OrderOptions | None =
         "moves": moves,
         "trajectories": record,
     }
-    return replace(ordered, sequence=sequence, schema_version="1.1")
+    return replace(ordered, sequence=sequence, schema_version="1.2")

@@ -8,12 +8,13 @@ boresight), so a consumer needs no knowledge of the Euler convention. The scanni
 move of a viewpoint runs from ``position + scan_start_mm * travel_axis`` to
 ``position + scan_end_mm * travel_axis`` with the orientation held.
 
-Schema versions: 1.0, and 1.1, which adds an optional top-level ``sequence``
+Schema versions: 1.0; 1.1, which adds an optional top-level ``sequence``
 (the execution order found by :func:`scanplan.ordering.order_plan`: tour cost,
 the ordering QP's bound and gap, travel, scan time, and the collision-free
-moves between scans where a scene was given). A plan is written as 1.1 only
-when it carries a sequence, so plans without one stay readable by 1.0 readers;
-both versions are read.
+moves between scans where a scene was given); and 1.2, whose sequence also
+records the ordering QP's solver (``qp_solver``). A plan is written as 1.0
+when it carries no sequence, so plans without one stay readable by 1.0
+readers; all three versions are read.
 """
 
 from __future__ import annotations
@@ -36,8 +37,8 @@ from scanplan.files import write_atomic
 __all__ = ["SCHEMA_VERSION", "SCHEMA_VERSIONS", "Viewpoint", "Trajectory", "Uncovered", "FaceSummary", "Plan", "read_plan"]
 
 #: The newest schema version this module writes (with a sequence); every version it reads.
-SCHEMA_VERSION = "1.1"
-SCHEMA_VERSIONS = ("1.0", "1.1")
+SCHEMA_VERSION = "1.2"
+SCHEMA_VERSIONS = ("1.0", "1.1", "1.2")
 
 
 def _r(x: float, nd: int = 9) -> float:
@@ -194,7 +195,7 @@ class Plan:
 
     def to_json_dict(self) -> dict:
         d = {
-            "schema_version": "1.1" if self.sequence is not None else self.schema_version,
+            "schema_version": "1.1" if self.sequence is not None and self.schema_version == "1.0" else self.schema_version,
             "units": {"length": "mm", "angle": "deg"},
             "frame": {"name": self.frame_name, "part_to_frame": [list(r) for r in self.part_to_frame]},
             "part": self.part,
@@ -286,6 +287,9 @@ def validate_plan_dict(d: Any, source: str = "plan") -> None:
         raise PlanFileError(f"{source}: schema_version {d['schema_version']!r}, expected one of {SCHEMA_VERSIONS}")
     if "sequence" in d and d["schema_version"] == "1.0":
         raise PlanFileError(f"{source}: field sequence: needs schema_version '1.1', got '1.0'")
+    if "sequence" in d and ("qp_solver" in d["sequence"]) != (d["schema_version"] == "1.2"):
+        raise PlanFileError(f"{source}: field sequence/qp_solver: recorded from schema_version '1.2' on, "
+                            f"the file is {d['schema_version']!r}")
     n = len(d["viewpoints"])
     for k, vp in enumerate(d["viewpoints"]):
         if vp["index"] != k:
