@@ -193,9 +193,15 @@ class Plan:
         """``(n, 7)`` poses of the viewpoints."""
         return np.array([vp.pose for vp in self.viewpoints]).reshape(-1, 7)
 
+    def _written_version(self) -> str:
+        """The schema version the plan's content needs: 1.2 records the QP's solver, 1.1 a sequence without it."""
+        if self.sequence is None:
+            return self.schema_version
+        return "1.2" if "qp_solver" in self.sequence else "1.1"
+
     def to_json_dict(self) -> dict:
         d = {
-            "schema_version": "1.1" if self.sequence is not None and self.schema_version == "1.0" else self.schema_version,
+            "schema_version": self._written_version(),
             "units": {"length": "mm", "angle": "deg"},
             "frame": {"name": self.frame_name, "part_to_frame": [list(r) for r in self.part_to_frame]},
             "part": self.part,
