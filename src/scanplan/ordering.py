@@ -30,7 +30,7 @@ import numpy as np
 from scanplan.errors import PlanningError
 from scanplan.formulations.ordering_qp import QP_SOLVERS, Tour, order_nodes
 from scanplan.frames import viewpoint_frames
-from scanplan.plan import Plan, Trajectory, _r
+from scanplan.plan import SCHEMA_VERSION, Plan, Trajectory, _r
 
 __all__ = ["OrderOptions", "scan_segments", "node_geometry", "transition_costs", "move_times_s", "plan_tour", "order_plan"]
 
@@ -317,4 +317,4 @@ def order_plan(plan: Plan, sensor, *, scene=None, options: OrderOptions | None =
         "moves": moves,
         "trajectories": record,
     }
-    return replace(ordered, sequence=sequence, schema_version="1.2")
+    return replace(ordered, sequence=sequence, schema_version=SCHEMA_VERSION)

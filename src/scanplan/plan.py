@@ -293,9 +293,10 @@ def validate_plan_dict(d: Any, source: str = "plan") -> None:
         raise PlanFileError(f"{source}: schema_version {d['schema_version']!r}, expected one of {SCHEMA_VERSIONS}")
     if "sequence" in d and d["schema_version"] == "1.0":
         raise PlanFileError(f"{source}: field sequence: needs schema_version '1.1', got '1.0'")
-    if "sequence" in d and ("qp_solver" in d["sequence"]) != (d["schema_version"] == "1.2"):
-        raise PlanFileError(f"{source}: field sequence/qp_solver: recorded from schema_version '1.2' on, "
-                            f"the file is {d['schema_version']!r}")
+    if "sequence" in d and "qp_solver" in d["sequence"] and d["schema_version"] != "1.2":
+        raise PlanFileError(f"{source}: field sequence/qp_solver: needs schema_version '1.2', got {d['schema_version']!r}")
+    if "sequence" in d and "qp_solver" not in d["sequence"] and d["schema_version"] == "1.2":
+        raise PlanFileError(f"{source}: field sequence/qp_solver: required by schema_version '1.2'")
     n = len(d["viewpoints"])
     for k, vp in enumerate(d["viewpoints"]):
         if vp["index"] != k:
