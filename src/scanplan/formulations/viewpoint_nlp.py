@@ -156,7 +156,8 @@ class _Built:
 _DEFAULT_OPTIONS = {
     "ipopt": {
         "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.tol": 1e-8, "ipopt.constr_viol_tol": 1e-8,
-        "ipopt.max_iter": 200, "print_time": False, "error_on_fail": False,
+        "ipopt.max_iter": 200, "ipopt.expect_infeasible_problem": "yes", "print_time": False,
+        "error_on_fail": False,
     },
     "sqpmethod": {
         "qpsol": "osqp",
