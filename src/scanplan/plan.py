@@ -12,9 +12,10 @@ Schema versions: 1.0; 1.1, which adds an optional top-level ``sequence``
 (the execution order found by :func:`scanplan.ordering.order_plan`: tour cost,
 the ordering QP's bound and gap, travel, scan time, and the collision-free
 moves between scans where a scene was given); and 1.2, whose sequence also
-records the ordering QP's solver (``qp_solver``). A plan is written as 1.0
-when it carries no sequence, so plans without one stay readable by 1.0
-readers; all three versions are read.
+records the ordering QP's solver (``qp_solver``). The planner's plans carry
+no sequence and are written as 1.0, so they stay readable by 1.0 readers; a
+plan with a sequence is written as the version its content needs (1.2 with
+``qp_solver``, 1.1 without); all three versions are read.
 """
 
 from __future__ import annotations
