@@ -23,14 +23,13 @@ from scanplan.formulations.ordering_qp import (
     QP_SOLVERS,
     OrderingQP,
     candidate_arcs,
-    local_search,
     lower_bound,
     node_units,
     order_nodes,
-    path_cost,
     relax,
     violated_subtours,
 )
+from scanplan.formulations.tour_search import _neighbour_search, flip, local_search, neighbour_lists, path_cost
 from scanplan.ordering import OrderOptions, order_plan, scan_segments, transition_costs
 from scanplan.plan import Plan, read_plan
 from scanplan.sensor import load_sensor
@@ -244,6 +243,70 @@ def test_local_search_never_worsens():
     for _ in range(5):
         start = np.r_[0, 2 * rng.permutation(15) + rng.integers(1, 3, 15)]
         assert path_cost(local_search(start, cost), cost) <= path_cost(start, cost) + 1e-12
+
+
+def _improving_moves(path, cost, tol=1e-9):
+    """Every 2-opt and Or-opt move with flips (formulations/ordering_qp.md section 7) that shortens ``path``, by enumeration."""
+    p = [int(v) for v in path]
+    n = len(p) - 1
+    base = path_cost(np.array(p), cost)
+    found = []
+    for i in range(1, n + 1):
+        for j in range(i, n + 1):
+            q = p[:i] + [int(flip(v)) for v in reversed(p[i:j + 1])] + p[j + 1:]
+            if path_cost(np.array(q), cost) < base - tol:
+                found.append(("2-opt", i, j))
+        for length in (1, 2, 3):
+            if i + length - 1 > n:
+                break
+            seg, rest = p[i:i + length], p[:i] + p[i + length:]
+            for k in range(len(rest)):
+                for run in (seg, [int(flip(v)) for v in reversed(seg)]):
+                    q = rest[:k + 1] + run + rest[k + 1:]
+                    if q != p and path_cost(np.array(q), cost) < base - tol:
+                        found.append(("or-opt", i, length, k))
+    return found
+
+
+@pytest.mark.parametrize("home", [False, True])
+def test_local_search_ends_where_no_move_helps(home):
+    """No 2-opt or Or-opt move, enumerated one by one, shortens the path local search returns."""
+    rng = np.random.default_rng(21 + home)
+    for n, neighbours in ((9, 3), (14, 15), (23, 5), (23, 0)):
+        a, b = segments_instance(rng, n)
+        cost = transition_costs(*node_arrays(a, b)[:2], travel_speed_mm_s=50.0,
+                                home_mm=rng.uniform(0.0, 100.0, 3) if home else None)
+        start = np.r_[0, 2 * rng.permutation(n) + rng.integers(1, 3, n)]
+        out = local_search(start, cost, neighbours=neighbours)
+        assert sorted(node_units(cost.shape[0])[out]) == list(range(n + 1)) and out[0] == 0
+        assert path_cost(out, cost) <= path_cost(start, cost) + 1e-12
+        assert _improving_moves(out, cost) == [], (n, neighbours)
+
+
+def test_neighbour_phase_keeps_a_tour_and_never_worsens():
+    rng = np.random.default_rng(8)
+    for n in (2, 3, 12, 40):
+        a, b = segments_instance(rng, n)
+        cost = transition_costs(*node_arrays(a, b)[:2], travel_speed_mm_s=50.0, home_mm=rng.uniform(0.0, 100.0, 3))
+        for k in (1, 4, 100):
+            start = np.r_[0, 2 * rng.permutation(n) + rng.integers(1, 3, n)]
+            out = _neighbour_search(start, cost, neighbour_lists(cost, k), tol=1e-9, max_sweeps=1000)
+            assert sorted(node_units(cost.shape[0])[out]) == list(range(n + 1)) and out[0] == 0
+            assert path_cost(out, cost) <= path_cost(start, cost) + 1e-12
+
+
+def test_neighbour_lists_are_the_cheapest_nodes_of_other_trajectories():
+    rng = np.random.default_rng(4)
+    a, b = segments_instance(rng, 12)
+    cost = transition_costs(*node_arrays(a, b)[:2], travel_speed_mm_s=50.0, home_mm=rng.uniform(0.0, 100.0, 3))
+    units = node_units(cost.shape[0])
+    for k in (1, 6, 22, 50):
+        near = neighbour_lists(cost, k)
+        assert near.shape == (cost.shape[0], min(k, cost.shape[0] - 3))
+        for u in range(cost.shape[0]):
+            others = [v for v in range(1, cost.shape[0]) if units[v] != units[u]]
+            expected = sorted(others, key=lambda v: (cost[u, v], v))[:near.shape[1]]
+            assert near[u].tolist() == expected
 
 
 def test_costs_must_be_symmetric_under_reversal():

@@ -16,8 +16,10 @@ trajectory in execution order.
 :class:`OrderingQP` is the program (equations 3 to 8), built once and solved
 by cvxpy with Clarabel (or OSQP); :func:`relax` solves it in rounds, pricing arcs and adding
 subtour rows (section 5); :func:`lower_bound` evaluates the bound (10)-(12) from any
-multipliers; :func:`round_to_path` and :func:`local_search` make and improve
-a tour (sections 6 and 7); :func:`order_nodes` runs the whole method.
+multipliers; :func:`order_nodes` runs the whole method, making and improving
+a tour with :mod:`scanplan.formulations.tour_search` (sections 6 and 7), whose
+:func:`round_to_path`, :func:`local_search`, :func:`flip` and :func:`path_cost`
+are exported here too.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from functools import cached_property
 import numpy as np
 
 from scanplan.errors import MissingDependency, PlanningError, SolverError
+from scanplan.formulations.tour_search import flip, local_search, path_cost, round_to_path
 
 __all__ = [
     "QP_SOLVERS",
@@ -55,13 +58,6 @@ _STATUS = {"optimal": "optimal", "optimal_inaccurate": "optimal", "infeasible": 
 QP_SOLVERS = ("clarabel", "osqp")  # through cvxpy (section 5), the default first
 
 
-def flip(nodes: np.ndarray | int) -> np.ndarray | int:
-    """The same trajectory run the other way (``1 + 2 i <-> 2 + 2 i``); the depot stays 0."""
-    v = np.asarray(nodes)
-    out = np.where(v == 0, 0, np.where(v % 2 == 1, v + 1, v - 1))
-    return int(out) if out.ndim == 0 else out
-
-
 def node_units(n_nodes: int) -> np.ndarray:
     """``(N,)`` int: the unit of every node (0 the depot, ``1 + i`` trajectory ``i``)."""
     v = np.arange(n_nodes)
@@ -72,12 +68,6 @@ def arc_mask(n_nodes: int) -> np.ndarray:
     """``(N, N)`` bool: the arcs, i.e. pairs of nodes of different units (section 2)."""
     units = node_units(n_nodes)
     return units[:, None] != units[None, :]
-
-
-def path_cost(path: np.ndarray, cost: np.ndarray) -> float:
-    """Cost of an open path ``[0, p_1, .., p_n]`` (equation 2 without the free return), s."""
-    p = np.asarray(path, dtype=np.int64)
-    return float(cost[p[:-1], p[1:]].sum()) if p.size > 1 else 0.0
 
 
 def _check_cost(cost) -> np.ndarray:
@@ -524,158 +514,6 @@ def _cvxpy():
     except ImportError:  # pragma: no cover - cvxpy is a core dependency
         raise MissingDependency("cvxpy", "all", "The ordering QP") from None
     return cvxpy
-
-
-# ----------------------------------------------------------------------------- from successors to a tour
-
-
-def round_to_path(x: np.ndarray, cost: np.ndarray) -> np.ndarray:
-    """Round fractional successors to an open path (section 6).
-
-    Parameters
-    ----------
-    x : (N, N) float
-        Fractional successors.
-    cost : (N, N) float, s
-
-    Returns
-    -------
-    (n + 1,) int
-        ``[0, p_1, .., p_n]``.
-    """
-    from scipy.optimize import linear_sum_assignment
-
-    n_nodes = cost.shape[0]
-    n = n_nodes // 2
-    if n == 0:
-        return np.zeros(1, dtype=np.int64)
-    inflow = x.sum(axis=0)
-    forward = inflow[1::2] >= inflow[2::2]  # step 1
-    chosen = np.r_[0, np.where(forward, 1 + 2 * np.arange(n), 2 + 2 * np.arange(n))]
-    cc = cost[np.ix_(chosen, chosen)]
-    scale = float(cc.max()) if cc.max() > 0 else 1.0
-    score = -x[np.ix_(chosen, chosen)] + 1e-3 * cc / scale  # step 2
-    np.fill_diagonal(score, np.inf)
-    big = 1e6
-    score = np.where(np.isfinite(score), score, big)
-    rows, succ = linear_sum_assignment(score)
-    nxt = np.empty(n + 1, dtype=np.int64)
-    nxt[rows] = succ
-    nxt = _merge_cycles(nxt, cc)  # step 3
-    order = [0]
-    for _ in range(n):
-        order.append(int(nxt[order[-1]]))
-    return chosen[np.array(order)]  # step 4
-
-
-def _cycles(nxt: np.ndarray) -> list[list[int]]:
-    seen = np.zeros(nxt.size, dtype=bool)
-    out = []
-    for s in range(nxt.size):
-        if seen[s]:
-            continue
-        cyc, k = [], s
-        while not seen[k]:
-            seen[k] = True
-            cyc.append(k)
-            k = int(nxt[k])
-        out.append(cyc)
-    return out
-
-
-def _merge_cycles(nxt: np.ndarray, cc: np.ndarray) -> np.ndarray:
-    """Merge the cycles of a successor permutation by cheapest arc exchanges (section 6, step 3)."""
-    nxt = nxt.copy()
-    while True:
-        cycles = _cycles(nxt)
-        if len(cycles) == 1:
-            return nxt
-        small = min(range(len(cycles)), key=lambda k: (len(cycles[k]), cycles[k][0]))
-        a = np.array(cycles[small])
-        b = np.array([k for i, cyc in enumerate(cycles) if i != small for k in cyc])
-        a2, b2 = nxt[a], nxt[b]
-        delta = cc[a[:, None], b2[None, :]] + cc[b[None, :], a2[:, None]] - cc[a, a2][:, None] - cc[b, b2][None, :]
-        i, j = np.unravel_index(int(np.argmin(delta)), delta.shape)
-        nxt[a[i]], nxt[b[j]] = b2[j], a2[i]
-
-
-def _best_two_opt(p: np.ndarray, cost: np.ndarray, i: int) -> tuple[float, int]:
-    """Best 2-opt-with-flips move reversing ``p[i..j]``, ``j >= i`` (section 7)."""
-    n = p.size - 1
-    j = np.arange(i, n + 1)
-    pj, fj = p[j], flip(p[j])
-    before = cost[p[i - 1], p[i]]
-    after_old = np.zeros(j.size)
-    after_new = np.zeros(j.size)
-    inner = j < n
-    after_old[inner] = cost[pj[inner], p[j[inner] + 1]]
-    after_new[inner] = cost[flip(p[i]), p[j[inner] + 1]]
-    delta = cost[p[i - 1], fj] + after_new - before - after_old
-    k = int(np.argmin(delta))
-    return float(delta[k]), int(j[k])
-
-
-def _best_or_opt(p: np.ndarray, cost: np.ndarray, i: int, length: int) -> tuple[float, int, bool]:
-    """Best Or-opt move of ``p[i .. i + length - 1]`` to another gap, as it is or flipped (section 7)."""
-    n = p.size - 1
-    last = i + length - 1
-    seg_first, seg_last = p[i], p[last]
-    gain = cost[p[i - 1], seg_first]
-    if last < n:
-        gain += cost[seg_last, p[last + 1]] - cost[p[i - 1], p[last + 1]]
-    q = np.r_[p[:i], p[last + 1:]]
-    k = np.arange(q.size)  # insert after q[k]
-    has_next = k < q.size - 1
-    nxt = np.where(has_next, q[np.minimum(k + 1, q.size - 1)], 0)
-    old = np.where(has_next, cost[q[k], nxt], 0.0)
-    fwd = cost[q[k], seg_first] + np.where(has_next, cost[seg_last, nxt], 0.0) - old
-    rev = cost[q[k], flip(seg_last)] + np.where(has_next, cost[flip(seg_first), nxt], 0.0) - old
-    fwd[i - 1] = np.inf  # the move back to where it was
-    delta = np.minimum(fwd, rev) - gain
-    kk = int(np.argmin(delta))
-    return float(delta[kk]), kk, bool(rev[kk] < fwd[kk])
-
-
-def local_search(path: np.ndarray, cost: np.ndarray, *, max_sweeps: int = 1000) -> np.ndarray:
-    """2-opt and Or-opt with direction flips on an open path, until no move helps (section 7).
-
-    Parameters
-    ----------
-    path : (n + 1,) int
-        ``[0, p_1, .., p_n]``.
-    cost : (N, N) float, s
-        Symmetric under reversal (module docstring).
-    max_sweeps : int
-        Sweeps over the path, at most.
-
-    Returns
-    -------
-    (n + 1,) int
-        A path no 2-opt or Or-opt move (segments of 1 to 3) shortens by more than ``1e-9`` s.
-    """
-    p = np.array(path, dtype=np.int64)
-    n = p.size - 1
-    tol = 1e-9
-    for _ in range(max_sweeps):
-        improved = False
-        for i in range(1, n + 1):
-            delta, j = _best_two_opt(p, cost, i)
-            if delta < -tol:
-                p[i:j + 1] = flip(p[i:j + 1][::-1])
-                improved = True
-            for length in (1, 2, 3):
-                if i + length - 1 > n or n < 2:
-                    break
-                delta, k, rev = _best_or_opt(p, cost, i, length)
-                if delta < -tol:
-                    seg = p[i:i + length]
-                    seg = flip(seg[::-1]) if rev else seg
-                    q = np.r_[p[:i], p[i + length:]]
-                    p = np.r_[q[:k + 1], seg, q[k + 1:]]
-                    improved = True
-        if not improved:
-            break
-    return p
 
 
 @dataclass(frozen=True, eq=False)
