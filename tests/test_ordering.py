@@ -29,7 +29,7 @@ from scanplan.formulations.ordering_qp import (
     relax,
     violated_subtours,
 )
-from scanplan.formulations.tour_search import _neighbour_search, flip, local_search, neighbour_lists, path_cost
+from scanplan.formulations.tour_search import flip, local_search, path_cost
 from scanplan.ordering import OrderOptions, order_plan, scan_segments, transition_costs
 from scanplan.plan import Plan, read_plan
 from scanplan.sensor import load_sensor
@@ -272,41 +272,15 @@ def _improving_moves(path, cost, tol=1e-9):
 def test_local_search_ends_where_no_move_helps(home):
     """No 2-opt or Or-opt move, enumerated one by one, shortens the path local search returns."""
     rng = np.random.default_rng(21 + home)
-    for n, neighbours in ((9, 3), (14, 15), (23, 5), (23, 0)):
+    for n in (1, 2, 3, 9, 14, 23):
         a, b = segments_instance(rng, n)
         cost = transition_costs(*node_arrays(a, b)[:2], travel_speed_mm_s=50.0,
                                 home_mm=rng.uniform(0.0, 100.0, 3) if home else None)
         start = np.r_[0, 2 * rng.permutation(n) + rng.integers(1, 3, n)]
-        out = local_search(start, cost, neighbours=neighbours)
+        out = local_search(start, cost)
         assert sorted(node_units(cost.shape[0])[out]) == list(range(n + 1)) and out[0] == 0
         assert path_cost(out, cost) <= path_cost(start, cost) + 1e-12
-        assert _improving_moves(out, cost) == [], (n, neighbours)
-
-
-def test_neighbour_phase_keeps_a_tour_and_never_worsens():
-    rng = np.random.default_rng(8)
-    for n in (2, 3, 12, 40):
-        a, b = segments_instance(rng, n)
-        cost = transition_costs(*node_arrays(a, b)[:2], travel_speed_mm_s=50.0, home_mm=rng.uniform(0.0, 100.0, 3))
-        for k in (1, 4, 100):
-            start = np.r_[0, 2 * rng.permutation(n) + rng.integers(1, 3, n)]
-            out = _neighbour_search(start, cost, neighbour_lists(cost, k), tol=1e-9, max_sweeps=1000)
-            assert sorted(node_units(cost.shape[0])[out]) == list(range(n + 1)) and out[0] == 0
-            assert path_cost(out, cost) <= path_cost(start, cost) + 1e-12
-
-
-def test_neighbour_lists_are_the_cheapest_nodes_of_other_trajectories():
-    rng = np.random.default_rng(4)
-    a, b = segments_instance(rng, 12)
-    cost = transition_costs(*node_arrays(a, b)[:2], travel_speed_mm_s=50.0, home_mm=rng.uniform(0.0, 100.0, 3))
-    units = node_units(cost.shape[0])
-    for k in (1, 6, 22, 50):
-        near = neighbour_lists(cost, k)
-        assert near.shape == (cost.shape[0], min(k, cost.shape[0] - 3))
-        for u in range(cost.shape[0]):
-            others = [v for v in range(1, cost.shape[0]) if units[v] != units[u]]
-            expected = sorted(others, key=lambda v: (cost[u, v], v))[:near.shape[1]]
-            assert near[u].tolist() == expected
+        assert _improving_moves(out, cost) == [], n
 
 
 def test_costs_must_be_symmetric_under_reversal():
