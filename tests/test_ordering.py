@@ -27,6 +27,7 @@ from scanplan.formulations.ordering_qp import (
     node_units,
     order_nodes,
     relax,
+    unit_pairs,
     violated_subtours,
 )
 from scanplan.formulations.tour_search import flip, local_search, path_cost
@@ -281,6 +282,19 @@ def test_local_search_ends_where_no_move_helps(home):
         assert sorted(node_units(cost.shape[0])[out]) == list(range(n + 1)) and out[0] == 0
         assert path_cost(out, cost) <= path_cost(start, cost) + 1e-12
         assert _improving_moves(out, cost) == [], n
+
+
+def test_unit_pairs_combine_the_nodes_of_each_pair_of_units():
+    rng = np.random.default_rng(6)
+    for n in (1, 2, 7):
+        m = rng.random((2 * n + 1, 2 * n + 1))
+        units = node_units(2 * n + 1)
+        for combine, start in ((np.add, 0.0), (np.minimum, np.inf)):
+            expected = np.full((n + 1, n + 1), start)
+            for u in range(2 * n + 1):
+                for v in range(2 * n + 1):
+                    expected[units[u], units[v]] = combine(expected[units[u], units[v]], m[u, v])
+            assert np.array_equal(unit_pairs(m, combine), expected)
 
 
 def test_costs_must_be_symmetric_under_reversal():

@@ -42,6 +42,7 @@ __all__ = [
     "reduced_costs",
     "candidate_arcs",
     "violated_subtours",
+    "unit_pairs",
     "Tour",
     "flip",
     "node_units",
@@ -207,15 +208,30 @@ def _bound(reduced: np.ndarray, base: float, *, mu: float, c_ref: float) -> floa
     return c_ref * max(g0, gmu - 0.5 * mu * n_units)
 
 
+def unit_pairs(m: np.ndarray, combine) -> np.ndarray:
+    """``(n + 1, n + 1)``: the entries of ``m`` between the nodes of each pair of units, combined in node order.
+
+    ``combine`` is a binary ufunc (``np.add``, ``np.minimum``): entry ``(k, l)`` is
+    ``combine`` applied left to right over ``m[u, v]``, ``u`` in unit ``k`` and ``v``
+    in unit ``l``, row by row.
+    """
+    n = m.shape[0] // 2
+    out = np.empty((n + 1, n + 1))
+    b = m[1:, 1:].reshape(n, 2, n, 2)
+    out[1:, 1:] = combine(combine(combine(b[:, 0, :, 0], b[:, 0, :, 1]), b[:, 1, :, 0]), b[:, 1, :, 1])
+    out[0, 1:] = combine(m[0, 1::2], m[0, 2::2])
+    out[1:, 0] = combine(m[1::2, 0], m[2::2, 0])
+    out[0, 0] = m[0, 0]
+    return out
+
+
 def candidate_arcs(cost: np.ndarray, candidate_units: int) -> np.ndarray:
     """``(m, 2)`` int: arcs to and from each unit's cheapest units, and all depot arcs (section 5)."""
     n_nodes = cost.shape[0]
     units = node_units(n_nodes)
     mask = arc_mask(n_nodes)
     n_units = n_nodes // 2 + 1
-    unit_cost = np.full((n_units, n_units), np.inf)
-    np.minimum.at(unit_cost, (units[:, None].repeat(n_nodes, 1), units[None, :].repeat(n_nodes, 0)),
-                  np.where(mask, cost + cost.T, np.inf))
+    unit_cost = unit_pairs(np.where(mask, cost + cost.T, np.inf), np.minimum)
     np.fill_diagonal(unit_cost, np.inf)
     k = min(int(candidate_units), n_units - 2)
     keep = np.zeros((n_units, n_units), dtype=bool)
@@ -430,9 +446,7 @@ def violated_subtours(x: np.ndarray, *, thresholds=(1e-6, 0.2, 0.5), tol: float 
 
     n_nodes = x.shape[0]
     units = node_units(n_nodes)
-    n_units = n_nodes // 2 + 1
-    w = np.zeros((n_units, n_units))
-    np.add.at(w, (units[:, None].repeat(n_nodes, 1), units[None, :].repeat(n_nodes, 0)), x)
+    w = unit_pairs(x, np.add)
     np.fill_diagonal(w, 0.0)
     found: dict[bytes, np.ndarray] = {}
     for t in thresholds:
