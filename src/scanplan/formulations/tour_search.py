@@ -21,8 +21,6 @@ __all__ = ["flip", "path_cost", "round_to_path", "local_search"]
 
 def flip(nodes: np.ndarray | int) -> np.ndarray | int:
     """The same trajectory run the other way (``1 + 2 i <-> 2 + 2 i``); the depot stays 0."""
-    if type(nodes) is int:
-        return 0 if nodes == 0 else (nodes + 1 if nodes & 1 else nodes - 1)
     v = np.asarray(nodes)
     out = np.where(v == 0, 0, np.where(v % 2 == 1, v + 1, v - 1))
     return int(out) if out.ndim == 0 else out
@@ -32,7 +30,6 @@ def path_cost(path: np.ndarray, cost: np.ndarray) -> float:
     """Cost of an open path ``[0, p_1, .., p_n]`` (equation 2 without the free return), s."""
     p = np.asarray(path, dtype=np.int64)
     return float(cost[p[:-1], p[1:]].sum()) if p.size > 1 else 0.0
-
 
 
 def round_to_path(x: np.ndarray, cost: np.ndarray) -> np.ndarray:
@@ -176,7 +173,7 @@ def local_search(path: np.ndarray, cost: np.ndarray, *, max_sweeps: int = 1000) 
                 rev[i - 1] = rsl[fp[i - 1]] + (rfs[p[last + 1]] - cost[prev, p[last + 1]] if last < n else 0.0)
                 # the depot's arcs are not mirrored (cost[u, 0] = 0): x = p[0] reads its own row
                 fwd[0] += cost[0, sf]
-                rev[0] += cost[0, flip(int(sl))]
+                rev[0] += cost[0, flip(sl)]
                 best = np.minimum(fwd, rev)
                 px = int(np.argmin(best))
                 value, reverse = float(best[px]), bool(rev[px] < fwd[px])
