@@ -247,7 +247,7 @@ def test_local_search_never_worsens():
 
 
 def _improving_moves(path, cost, tol=1e-9):
-    """Every 2-opt and Or-opt move with flips (formulations/ordering_qp.md section 7) that shortens ``path``, by enumeration."""
+    """Every 2-opt and Or-opt move with flips (formulations/tour_search.md section 2) that shortens ``path``, by enumeration."""
     p = [int(v) for v in path]
     n = len(p) - 1
     base = path_cost(np.array(p), cost)

@@ -17,7 +17,7 @@ trajectory in execution order.
 by cvxpy with Clarabel (or OSQP); :func:`relax` solves it in rounds, pricing arcs and adding
 subtour rows (section 5); :func:`lower_bound` evaluates the bound (10)-(12) from any
 multipliers; :func:`order_nodes` runs the whole method, making and improving
-a tour with :mod:`scanplan.formulations.tour_search` (sections 6 and 7), whose
+a tour with :mod:`scanplan.formulations.tour_search` (``tour_search.md``), whose
 :func:`round_to_path`, :func:`local_search`, :func:`flip` and :func:`path_cost`
 are exported here too.
 """
@@ -569,7 +569,7 @@ class Tour:
 
 def order_nodes(cost: np.ndarray, *, rounds: int = 8, full_arcs_limit: int = 30, candidate_units: int = 10,
                 mu: float = 0.01, solver: str = "clarabel") -> Tour:
-    """Order trajectories: the relaxation, rounding, local search from it and from file order (sections 3 to 7).
+    """Order trajectories: the relaxation, rounding, local search from it and from file order (sections 3 to 7; ``tour_search.md``).
 
     Parameters
     ----------

@@ -1,15 +1,16 @@
 """From the ordering QP's fractional successors to a tour, and local search on it.
 
-``formulations/ordering_qp.md`` sections 6 and 7; equation numbers refer to it.
+The mathematics is in ``formulations/tour_search.md``; sections below refer to
+it, equation numbers to ``formulations/ordering_qp.md``.
 Nodes and costs are those of :mod:`scanplan.formulations.ordering_qp`: node 0
 is the depot, trajectory ``i`` has the nodes ``1 + 2 i`` (forwards) and
 ``2 + 2 i`` (reversed), ``cost[u, v]`` is the time from the end of ``u`` to the
 start of ``v``, and ``cost[flip(v), flip(u)] == cost[u, v]``. A tour is an
 open path ``[0, p_1, .., p_n]``.
 
-:func:`round_to_path` makes a tour from fractional successors (section 6);
+:func:`round_to_path` makes a tour from fractional successors (section 1);
 :func:`local_search` improves it by 2-opt and Or-opt moves with direction
-flips until none helps (section 7).
+flips until none helps (section 2).
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ def path_cost(path: np.ndarray, cost: np.ndarray) -> float:
 
 
 def round_to_path(x: np.ndarray, cost: np.ndarray) -> np.ndarray:
-    """Round fractional successors to an open path (section 6).
+    """Round fractional successors to an open path (section 1).
 
     Parameters
     ----------
@@ -87,7 +88,7 @@ def _cycles(nxt: np.ndarray) -> list[list[int]]:
 
 
 def _merge_cycles(nxt: np.ndarray, cc: np.ndarray) -> np.ndarray:
-    """Merge the cycles of a successor permutation by cheapest arc exchanges (section 6, step 3)."""
+    """Merge the cycles of a successor permutation by cheapest arc exchanges (section 1, step 3)."""
     nxt = nxt.copy()
     while True:
         cycles = _cycles(nxt)
@@ -103,7 +104,7 @@ def _merge_cycles(nxt: np.ndarray, cc: np.ndarray) -> np.ndarray:
 
 
 def local_search(path: np.ndarray, cost: np.ndarray, *, max_sweeps: int = 1000) -> np.ndarray:
-    """2-opt and Or-opt with direction flips on an open path, until no move helps (section 7).
+    """2-opt and Or-opt with direction flips on an open path, until no move helps (section 2).
 
     At each position ``i`` in turn: the best 2-opt reversing ``p_i .. p_j``
     over all ``j >= i``, then for runs of 1, 2 and 3 from ``p_i`` the best
