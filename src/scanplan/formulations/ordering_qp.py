@@ -17,9 +17,7 @@ trajectory in execution order.
 by cvxpy with Clarabel (or OSQP); :func:`relax` solves it in rounds, pricing arcs and adding
 subtour rows (section 5); :func:`lower_bound` evaluates the bound (10)-(12) from any
 multipliers; :func:`order_nodes` runs the whole method, making and improving
-a tour with :mod:`scanplan.formulations.tour_search` (``tour_search.md``), whose
-:func:`round_to_path`, :func:`local_search`, :func:`flip` and :func:`path_cost`
-are exported here too.
+a tour with :mod:`scanplan.formulations.tour_search` (``tour_search.md``).
 """
 
 from __future__ import annotations
@@ -32,7 +30,7 @@ from functools import cached_property
 import numpy as np
 
 from scanplan.errors import MissingDependency, PlanningError, SolverError
-from scanplan.formulations.tour_search import flip, local_search, path_cost, round_to_path
+from scanplan.formulations.tour_search import local_search, path_cost, round_to_path
 
 __all__ = [
     "QP_SOLVERS",
@@ -44,13 +42,9 @@ __all__ = [
     "violated_subtours",
     "unit_pairs",
     "Tour",
-    "flip",
     "node_units",
     "arc_mask",
-    "path_cost",
     "lower_bound",
-    "round_to_path",
-    "local_search",
     "order_nodes",
 ]
 

@@ -178,8 +178,10 @@ def local_search(path: np.ndarray, cost: np.ndarray, *, max_sweeps: int = 1000) 
                 best = np.minimum(fwd, rev)
                 px = int(np.argmin(best))
                 value, reverse = float(best[px]), bool(rev[px] < fwd[px])
-                if last < n and min(rfs[fp[n]], rsl[fp[n]]) < value:  # the end, after p[n]
-                    px, value, reverse = n, float(min(rfs[fp[n]], rsl[fp[n]])), bool(rsl[fp[n]] < rfs[fp[n]])
+                if last < n:  # the end, after p[n]
+                    end_fwd, end_rev = rfs[fp[n]], rsl[fp[n]]
+                    if min(end_fwd, end_rev) < value:
+                        px, value, reverse = n, float(min(end_fwd, end_rev)), bool(end_rev < end_fwd)
                 if value - gain < -tol:
                     seg = p[i:last + 1]
                     seg = flip(seg[::-1]) if reverse else seg
