@@ -129,6 +129,50 @@ def test_ray_newton_returns_the_tangents_at_its_solution_and_stops_on_singular_r
     np.testing.assert_allclose(uv[:-1], np.column_stack([u, v])[:-1], rtol=0, atol=1e-14)
 
 
+def _affine_patch_surface(rng, bump_mm=0.0):
+    """A plane patch of degree (2, 3), non-uniform knots, control points o + a xi_i + b eta_j (Greville)."""
+    ku = np.array([0, 0, 0, 0.3, 0.45, 1, 1, 1.0]) * 2.0 - 1.0
+    kv = np.array([0, 0, 0, 0, 0.6, 1, 1, 1, 1.0]) * 3.0
+    xi = np.convolve(ku, np.ones(2) / 2, mode="valid")[1:-1]
+    eta = np.convolve(kv, np.ones(3) / 3, mode="valid")[1:-1]
+    o, a, b = rng.uniform(-20, 20, 3), rng.uniform(20, 40, 3), rng.uniform(-30, 30, 3)
+    ctrl = o + xi[:, None, None] * a + eta[None, :, None] * b
+    ctrl[2, 2] += bump_mm * np.cross(a, b) / np.linalg.norm(np.cross(a, b))
+    return NurbsSurface(2, 3, ku, kv, ctrl, np.full(ctrl.shape[:2], 2.5)), (o, a, b)
+
+
+def test_ray_newton_solves_affine_patches_in_closed_form_and_others_by_iterating():
+    from geomdl_reference import gd_surface_points
+
+    rng = np.random.default_rng(11)
+    surf, (o, a, b) = _affine_patch_surface(rng)
+    np.testing.assert_allclose(surf.affine_map, np.stack([o, a, b]), rtol=0, atol=1e-12 * 100)
+    # rays towards random points of the plane, some outside the parameter rectangle
+    m = 300
+    uv = np.column_stack([rng.uniform(-1.4, 1.4, m), rng.uniform(-0.5, 3.5, m)])
+    target = o + uv[:, :1] * a + uv[:, 1:] * b
+    origin = target + rng.uniform(150, 250, (m, 1)) * np.cross(a, b) / np.linalg.norm(np.cross(a, b))
+    origin += rng.normal(scale=40.0, size=origin.shape)
+    d = (target - origin) / np.linalg.norm(target - origin, axis=1, keepdims=True)
+    exact = np.array([np.linalg.solve(np.column_stack([a, b, -d[i]]), origin[i] - o) for i in range(m)])
+    inside = (np.abs(uv[:, 0]) <= 1.0) & (uv[:, 1] >= 0.0) & (uv[:, 1] <= 3.0)
+    assert inside.sum() > 100 and (~inside).sum() > 50
+    u, v, t, ok, tan = ray_newton(surf, origin.T.copy(), d.T.copy(), np.full(m, 200.0), np.zeros(m), np.ones(m))
+    np.testing.assert_array_equal(ok, inside)
+    np.testing.assert_allclose(np.column_stack([u, v, t])[ok], exact[ok], rtol=0, atol=1e-10)
+    np.testing.assert_allclose(gd_surface_points(surf, u[ok], v[ok]), origin[ok] + t[ok, None] * d[ok], atol=1e-9)
+    np.testing.assert_allclose(tan[0][:, ok], np.repeat(a[:, None], ok.sum(), 1), rtol=0, atol=1e-12 * 40)
+    np.testing.assert_allclose(tan[1][:, ok], np.repeat(b[:, None], ok.sum(), 1), rtol=0, atol=1e-12 * 40)
+    # a control point 1e-6 mm off the plane: not affine, solved by Newton's method, within the tolerance
+    bumped, _ = _affine_patch_surface(np.random.default_rng(11), bump_mm=1e-6)
+    assert bumped.affine_map is None
+    u2, v2, t2, ok2, _ = ray_newton(bumped, origin.T.copy(), d.T.copy(), np.full(m, 200.0), np.zeros(m), np.ones(m))
+    assert ok2[inside & (np.abs(uv[:, 0]) < 0.95) & (uv[:, 1] > 0.05) & (uv[:, 1] < 2.95)].all()
+    hit = origin[ok2] + t2[ok2, None] * d[ok2]
+    assert np.linalg.norm(gd_surface_points(bumped, u2[ok2], v2[ok2]) - hit, axis=1).max() < 1e-9
+    assert np.abs(t2[ok2] - exact[ok2, 2]).max() < 1e-5  # the bump moves the surface by under 1e-6 mm
+
+
 def test_other_faces_occlude_and_are_reported(nrcc):
     base = z_plane_face(1)
     lid = z_plane_face(7, size=(20.0, 100.0), z=60.0, origin=(-10.0, -50.0))  # a strip above x in [-10, 10]

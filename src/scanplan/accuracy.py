@@ -219,6 +219,13 @@ def ray_newton(
     ``<= 1`` that keeps ``(u, v)`` in the parameter rectangle.  A ray whose
     system is singular stops, not converged.
 
+    On an affine surface (``S = o_s + a u + b v``, :attr:`NurbsSurface.affine_map`,
+    a plane patch with an affine parametrization) whose distance to its map,
+    :attr:`~NurbsSurface.affine_tolerance_mm`, is under ``tol_mm``, that system
+    is linear and is solved once, with no evaluation of the surface
+    (:func:`_affine_ray_hits`): the same solution Newton's method reaches in one
+    step from any start.
+
     Parameters
     ----------
     surface : NurbsSurface
@@ -240,6 +247,9 @@ def ray_newton(
     tangents : (2, 3, m) float
         ``S_u`` and ``S_v`` at ``(u, v)`` where converged (NaN elsewhere).
     """
+    affine = surface.affine_map
+    if affine is not None and surface.affine_tolerance_mm < tol_mm:
+        return _affine_ray_hits(surface.domain, affine, origins, directions, t0, u0, v0)
     ulo, uhi, vlo, vhi = surface.domain
     m = np.shape(t0)[0]
     u = np.clip(np.array(u0, dtype=float), ulo, uhi)
@@ -307,6 +317,39 @@ def ray_newton(
         ta = ta + dt
     if idx.size:
         u[idx], v[idx], t[idx] = ua, va, ta
+    return u, v, t, done, tangents
+
+
+def _affine_ray_hits(domain, affine: np.ndarray, origins: np.ndarray, directions: np.ndarray,
+                     t0: np.ndarray, u0: np.ndarray, v0: np.ndarray):
+    """:func:`ray_newton` on the affine surface ``S = o_s + a u + b v``: the linear system solved once.
+
+    With ``x = o - o_s`` and ``n = a x b``, Cramer's rule on
+    ``[a, b, -d] (u, v, t) = x`` gives ``det = -n . d``,
+    ``u = -x . (b x d) / det``, ``v = -a . (x x d) / det`` and
+    ``t = n . x / det``.  A ray converges where these are finite and ``(u, v)``
+    lies in the parameter rectangle, as Newton's shortened steps would leave
+    it; elsewhere the clipped start values are returned, as by :func:`ray_newton`.
+    """
+    ulo, uhi, vlo, vhi = domain
+    o_s, a, b = affine[0][:, None], affine[1][:, None], affine[2][:, None]
+    x = origins - o_s
+    d = directions
+    n = np.cross(a, b, axis=0)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        inv = -1.0 / (n[0] * d[0] + n[1] * d[1] + n[2] * d[2])  # 1 / det
+        u = -_triple(x, b, d) * inv
+        v = -_triple(a, x, d) * inv
+        t = (n[0] * x[0] + n[1] * x[1] + n[2] * x[2]) * inv
+    done = np.isfinite(u) & np.isfinite(v) & np.isfinite(t) & (u >= ulo) & (u <= uhi) & (v >= vlo) & (v <= vhi)
+    if not done.all():
+        miss = ~done
+        u[miss] = np.clip(np.asarray(u0, dtype=float)[miss], ulo, uhi)
+        v[miss] = np.clip(np.asarray(v0, dtype=float)[miss], vlo, vhi)
+        t[miss] = np.asarray(t0, dtype=float)[miss]
+    tangents = np.full((2, 3, u.size), np.nan)
+    tangents[0][:, done] = a
+    tangents[1][:, done] = b
     return u, v, t, done, tangents
 
 

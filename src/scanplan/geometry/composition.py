@@ -78,28 +78,6 @@ def _crossings(curve: NurbsCurve, breaks: np.ndarray, axis: int, knots: np.ndarr
     return np.concatenate([exact, 0.5 * (lo + hi)])
 
 
-def _affine_map(surface: NurbsSurface) -> np.ndarray | None:
-    """``(3, 3)`` ``[o, a, b]`` with ``S(u, v) = o + a u + b v`` when the surface is affine, else None.
-
-    A polynomial B-spline with control points ``o + a xi_i + b eta_j`` at the
-    Greville abscissae ``xi_i = (U_i+1 + ... + U_i+p) / p`` (and ``eta_j``) is that
-    affine function (linear precision: ``sum_i xi_i N_i,p(u) = u``); by the
-    uniqueness of the B-spline representation that is also the test.
-    """
-    if not np.all(surface.weights == surface.weights.flat[0]):
-        return None
-    (xi, eta) = [np.convolve(k, np.ones(d) / d, mode="valid")[1:-1]
-                 for k, d in ((surface.knots_u, surface.degree_u), (surface.knots_v, surface.degree_v))]
-    ctrl = surface.control_points
-    a = (ctrl[-1, 0] - ctrl[0, 0]) / (xi[-1] - xi[0])
-    b = (ctrl[0, -1] - ctrl[0, 0]) / (eta[-1] - eta[0])
-    o = ctrl[0, 0] - a * xi[0] - b * eta[0]
-    affine = o + xi[:, None, None] * a + eta[None, :, None] * b
-    if np.abs(affine - ctrl).max() > 1e-12 * (float(np.abs(ctrl).max()) + 1.0):
-        return None
-    return np.stack([o, a, b])
-
-
 def _bezier_patches(surface: NurbsSurface) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Bezier decomposition of a surface (The NURBS Book, A5.7 in effect, by knot refinement).
 
@@ -275,7 +253,7 @@ def curve_on_surface(surface: NurbsSurface, curve: NurbsCurve, *, tolerance_mm: 
     if not tolerance_mm > 0:
         raise GeometryError(f"curve_on_surface: expected a positive tolerance, got {tolerance_mm}")
     t0, t1 = curve.domain
-    affine = _affine_map(surface)
+    affine = surface.affine_map
     if affine is not None:
         uv = curve.control_points
         ctrl = affine[0] + uv[:, :1] * affine[1] + uv[:, 1:] * affine[2]

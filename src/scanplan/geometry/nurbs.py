@@ -243,6 +243,40 @@ class NurbsSurface:
         """:func:`_span_limits` of the u and of the v knot vector."""
         return _span_limits(self.knots_u, self.degree_u), _span_limits(self.knots_v, self.degree_v)
 
+    @property
+    def affine_tolerance_mm(self) -> float:
+        """Largest distance between the surface and :attr:`affine_map` where that is not None, mm."""
+        return 1e-12 * (float(np.abs(self.control_points).max()) + 1.0)
+
+    @cached_property
+    def affine_map(self) -> np.ndarray | None:
+        """``(3, 3)`` ``[o, a, b]`` with ``S(u, v) = o + a u + b v`` when the surface is affine, else None.
+
+        A polynomial B-spline (all weights equal) with control points
+        ``o + a xi_i + b eta_j`` at the Greville abscissae
+        ``xi_i = (U_i+1 + ... + U_i+p) / p`` (and ``eta_j``) is that affine
+        function (linear precision: ``sum_i xi_i N_i,p(u) = u``); by the
+        uniqueness of the B-spline representation that is also the test.  The
+        control points may differ from ``o + a xi_i + b eta_j`` by
+        :attr:`affine_tolerance_mm`, and the surface (a convex combination of
+        them) from the map by as much.  Degree 0 in either direction: None.
+        """
+        p, q = self.degree_u, self.degree_v
+        if p == 0 or q == 0 or not np.all(self.weights == self.weights.flat[0]):
+            return None
+        xi = np.convolve(self.knots_u, np.ones(p) / p, mode="valid")[1:-1]
+        eta = np.convolve(self.knots_v, np.ones(q) / q, mode="valid")[1:-1]
+        ctrl = self.control_points
+        a = (ctrl[-1, 0] - ctrl[0, 0]) / (xi[-1] - xi[0])
+        b = (ctrl[0, -1] - ctrl[0, 0]) / (eta[-1] - eta[0])
+        o = ctrl[0, 0] - a * xi[0] - b * eta[0]
+        affine = o + xi[:, None, None] * a + eta[None, :, None] * b
+        if not np.abs(affine - ctrl).max() <= self.affine_tolerance_mm:
+            return None
+        out = np.stack([o, a, b])
+        out.setflags(write=False)
+        return out
+
     def points(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Surface points ``S(u, v)``, (m, 3) mm; see :func:`surface_points`."""
         return surface_points(self, u, v)
