@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from scanplan.geometry.nurbs import NurbsSurface, surface_points
+from scanplan.geometry import projection
 from scanplan.geometry.projection import _affine_patch, closest_point_on_surface
 
 
@@ -20,7 +21,7 @@ def parallelogram(rng: np.random.Generator) -> NurbsSurface:
 
 
 def elevated_in_u(s: NurbsSurface) -> NurbsSurface:
-    """The same surface and parametrization written with degree 2 in u (not a fast-path case)."""
+    """The same surface and parametrization written with degree 2 in u."""
     p = s.control_points
     ctrl = np.stack([p[0], 0.5 * (p[0] + p[1]), p[1]])
     u0, u1 = s.domain[:2]
@@ -36,10 +37,12 @@ def brute_force(s: NurbsSurface, pts: np.ndarray, box, n: int = 301) -> np.ndarr
 
 
 @pytest.mark.parametrize("seed", range(4))
-def test_parallelogram_closed_form_matches_newton_and_brute_force(seed):
+def test_parallelogram_closed_form_matches_newton_and_brute_force(seed, monkeypatch):
     rng = np.random.default_rng(4100 + seed)
     s = parallelogram(rng)
     assert _affine_patch(s) is not None
+    elevated = elevated_in_u(s)
+    np.testing.assert_allclose(_affine_patch(elevated)[1], _affine_patch(s)[1], rtol=1e-12)
     u0, u1, v0, v1 = s.domain
     # points on the patch, above and below it, and far outside its edges and corners
     uv = np.c_[rng.uniform(u0 - 0.6 * (u1 - u0), u1 + 0.6 * (u1 - u0), 300),
@@ -52,7 +55,11 @@ def test_parallelogram_closed_form_matches_newton_and_brute_force(seed):
     pts += normal * rng.uniform(-20, 20, (300, 1))
     for box in (None, (u0 + 0.3 * (u1 - u0), u0 + 0.6 * (u1 - u0), v0 + 0.1 * (v1 - v0), v0 + 0.9 * (v1 - v0))):
         got_uv, got_xyz, got_d = closest_point_on_surface(s, pts, bounds=box)
-        ref_uv, _, ref_d = closest_point_on_surface(elevated_in_u(s), pts, bounds=box)  # Newton
+        with monkeypatch.context() as m:  # the same surface through the Newton iteration
+            m.setattr(projection, "_affine_patch", lambda surface: None)
+            ref_uv, _, ref_d = closest_point_on_surface(elevated, pts, bounds=box)
+        el_uv, _, el_d = closest_point_on_surface(elevated, pts, bounds=box)  # closed form at degree 2
+        assert np.abs(el_uv - got_uv).max() < 1e-12 * (1 + np.abs(got_uv).max())
         scale = max(u1 - u0, v1 - v0)
         assert np.abs(got_uv - ref_uv).max() < 1e-8 * scale
         assert np.abs(got_d - ref_d).max() < 1e-8 * np.linalg.norm(np.ptp(ctrl.reshape(-1, 3), axis=0))

@@ -336,32 +336,22 @@ def _even_lines(params: np.ndarray, chords: np.ndarray, count: int) -> np.ndarra
 
 
 def _affine_patch(surface: NurbsSurface) -> tuple[np.ndarray, np.ndarray] | None:
-    """``(c, A)`` with ``S(u, v) = c + A (u, v)`` where the surface is a flat parallelogram, else None.
+    """``(c, A)`` with ``S(u, v) = c + A (u, v)`` where the surface is affine, else None.
 
-    A degree (1, 1) surface with 2 x 2 control points and equal weights is the
-    bilinear patch ``P00 (1 - s)(1 - t) + P10 s (1 - t) + P01 (1 - s) t + P11 s t``
-    (``s``, ``t`` the parameters scaled to [0, 1] over the domain); it is affine
-    when its twist ``P11 - P10 - P01 + P00`` vanishes (below 1e-13 of the net's
-    size, where it moves no point by more than that).  ``A`` is (3, 2), mm per
-    parameter unit.
+    Affine: :attr:`NurbsSurface.affine_map` (a flat parallelogram over the
+    parameter rectangle, of any degree).  ``A`` is (3, 2), mm per parameter
+    unit; a collapsed patch (``A``'s columns parallel) is left to the Newton
+    iteration.
     """
-    if surface.degree_u != 1 or surface.degree_v != 1 or surface.weights.shape != (2, 2):
+    affine = surface.affine_map
+    if affine is None:
         return None
-    w = surface.weights
-    if w.max() - w.min() > 1e-15 * w.max():
-        return None
-    p = surface.control_points
-    size = float(np.sqrt(np.sum((p.reshape(-1, 3).max(axis=0) - p.reshape(-1, 3).min(axis=0)) ** 2)))
-    twist = p[1, 1] - p[1, 0] - p[0, 1] + p[0, 0]
-    if not size > 0 or np.sqrt(twist @ twist) > 1e-13 * size:
-        return None
-    u0, u1, v0, v1 = surface.domain
-    a = np.column_stack([(p[1, 0] - p[0, 0]) / (u1 - u0), (p[0, 1] - p[0, 0]) / (v1 - v0)])
+    a = np.ascontiguousarray(affine[1:].T)
     (x0, y0, z0), (x1, y1, z1) = a[:, 0], a[:, 1]
     area = np.array([y0 * z1 - z0 * y1, z0 * x1 - x0 * z1, x0 * y1 - y0 * x1])  # the cross product
     if np.sqrt(area @ area) <= 1e-9 * np.sqrt(np.sum(a[:, 0] ** 2) * np.sum(a[:, 1] ** 2)):
-        return None  # a collapsed patch: left to the Newton iteration
-    return p[0, 0] - a[:, 0] * u0 - a[:, 1] * v0, a
+        return None
+    return affine[0].copy(), a
 
 
 def _closest_on_affine(c: np.ndarray, a: np.ndarray, pts: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
