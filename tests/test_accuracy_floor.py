@@ -120,3 +120,48 @@ def test_deep_slot_wall_has_no_floor():
     z = np.array([0.8, 1.2]) * w * math.tan(math.radians(top))
     fl = accuracy_floor(scene, SENSOR, np.column_stack([np.zeros(2), np.zeros(2), -z]), np.tile([1.0, 0.0, 0.0], (2, 1)))
     assert fl.reachable.tolist() == [True, False]
+
+
+def test_free_normals_give_the_floors_the_full_search_gives(monkeypatch):
+    """Section 5, (7): points whose normal is free beyond the best stand-off skip the search, with the same floors."""
+    import scanplan.planning.floor as floor_module
+
+    w, depth = 20.0, 60.0
+    scene = scene_of(box([-10, -400, -depth - 10], [0, 400, 0]), box([w, -400, -depth - 10], [w + 10, 400, 0]),
+                     box([-10, -400, -depth - 10], [w + 10, 400, -depth]), box([w + 10, -400, -5], [w + 200, 400, 0]))
+    rng = np.random.default_rng(2)
+    # slot walls (normals blocked), the slot's floor (free), the open plate beside it (free), a tilted normal
+    wall = np.column_stack([np.zeros(6), rng.uniform(-50, 50, 6), -rng.uniform(1, 30, 6)])
+    bottom = np.column_stack([rng.uniform(2, 18, 4), rng.uniform(-50, 50, 4), np.full(4, -depth)])
+    plate = np.column_stack([rng.uniform(w + 20, w + 150, 6), rng.uniform(-50, 50, 6), np.zeros(6)])
+    pts = np.vstack([wall, bottom, plate, [[w + 60.0, 0.0, 0.0]]])
+    tilt = np.array([math.sin(0.3), 0.0, math.cos(0.3)])
+    nrm = np.vstack([np.tile([1.0, 0.0, 0.0], (6, 1)), np.tile([0.0, 0.0, 1.0], (10, 1)), tilt])
+    fast = accuracy_floor(scene, SENSOR, pts, nrm, directions=256, refine=3)
+    monkeypatch.setattr(floor_module, "normal_attains_floor", lambda sensor, table: False)
+    full = accuracy_floor(scene, SENSOR, pts, nrm, directions=256, refine=3)
+    for name in ("sigma_mm", "distance_mm", "theta_deg", "direction"):
+        np.testing.assert_array_equal(getattr(fast, name), getattr(full, name))
+    # the free normals are the sensor's optimum, at no angle; the slot's walls are not
+    best = math.sqrt(var_d(SENSOR.best_standoff_mm) + SENSOR.var_alpha[0] + SENSOR.var_beta[0])
+    assert np.all(fast.sigma_mm[6:] == best) and np.all(fast.theta_deg[6:] == 0.0)
+    assert np.all(fast.sigma_mm[:6] > best * 1.01)
+
+
+def test_normal_attains_floor_holds_for_nrcc_not_for_flat_incidence_laws():
+    """With Var_alpha, Var_beta constant, cos(theta) alone lowers (6) away from the normal: (7) fails."""
+    import dataclasses
+
+    from scanplan.formulations.accuracy_floor import normal_attains_floor
+
+    assert normal_attains_floor(SENSOR, incidence_table(SENSOR))
+    flat = dataclasses.replace(SENSOR, var_alpha=(SENSOR.var_alpha[0], 0.0), var_beta=(SENSOR.var_beta[0], 0.0))
+    assert not normal_attains_floor(flat, incidence_table(flat))
+    plate = box([-50, -50, -5], [50, 50, 0])
+    fl = accuracy_floor(scene_of(plate), flat, np.zeros((1, 3)), np.array([[0.0, 0.0, 1.0]]), directions=256, refine=3)
+    # sigma is the same on every free line, the distance least at the edge of the cone
+    assert fl.sigma_mm[0] == pytest.approx(math.sqrt(var_d(flat.best_standoff_mm) + flat.var_alpha[0] + flat.var_beta[0]))
+    top = cone_half_angle_deg(flat)
+    assert top - fl.spacing_deg < fl.theta_deg[0] <= top
+    edge = math.sqrt(2 / math.pi) * fl.sigma_mm[0] * math.cos(math.radians(top))
+    assert edge <= fl.distance_mm[0] < edge * 1.001

@@ -3,7 +3,8 @@
 Array functions only: the least incidence variance for an angle from the
 normal (equation 3), the stand-off on a free sight line (4) and the floors of
 sigma and of the expected distance to the surface over a set of sight lines
-(5, 6). The directions and the ray casting are :mod:`scanplan.planning.floor`.
+(5, 6), and whether a free normal attains both floors (7). The directions and
+the ray casting are :mod:`scanplan.planning.floor`.
 """
 
 from __future__ import annotations
@@ -15,7 +16,8 @@ import numpy as np
 
 from scanplan.errors import PlanningError
 
-__all__ = ["IncidenceTable", "incidence_table", "cone_half_angle_deg", "free_standoff_mm", "line_values", "line_floor"]
+__all__ = ["IncidenceTable", "incidence_table", "cone_half_angle_deg", "free_standoff_mm", "line_values", "line_floor",
+           "normal_attains_floor"]
 
 
 def cone_half_angle_deg(sensor) -> float:
@@ -167,3 +169,31 @@ def line_floor(sensor, table: IncidenceTable, theta_deg: np.ndarray, free_range_
     bs, bd = np.argmin(sigma, axis=1), np.argmin(dist, axis=1)
     rows = np.arange(theta.shape[0])
     return sigma[rows, bs], dist[rows, bd], bs, bd
+
+
+def normal_attains_floor(sensor, table: IncidenceTable) -> bool:
+    """Condition (7) of section 5 on the table's angles: ``g`` and ``f = cos theta sqrt(Var_d(d_b) + g)`` least at 0.
+
+    Where it holds, a point whose normal is free beyond the best stand-off
+    ``d_b`` has both floors (5) and (6) on its normal (section 5: the table's
+    angles suffice, since ``f`` and the interpolated ``g`` are least at an end
+    of every interval between them).
+
+    Parameters
+    ----------
+    sensor : Sensor
+    table : IncidenceTable
+        Of the same sensor.
+
+    Returns
+    -------
+    bool
+    """
+    g = table.variance_mm2
+    finite = np.isfinite(g)
+    if not finite[0]:
+        return False
+    a2, a1, a0 = sensor.var_d
+    d = sensor.best_standoff_mm
+    f = np.cos(np.radians(table.theta_deg[finite])) * np.sqrt((a2 * d + a1) * d + a0 + g[finite])
+    return bool(np.all(g[finite] >= g[0]) and np.all(f >= f[0]))

@@ -16,7 +16,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from scanplan.errors import PlanningError
-from scanplan.formulations.accuracy_floor import cone_half_angle_deg, incidence_table, line_floor, line_values
+from scanplan.formulations.accuracy_floor import (
+    cone_half_angle_deg,
+    incidence_table,
+    line_floor,
+    line_values,
+    normal_attains_floor,
+)
 from scanplan.visibility.scene import Scene
 from scanplan.visibility.sightlines import sight_segments, sightlines
 
@@ -104,6 +110,12 @@ def _free_ranges(rays, scene: Scene, sensor, points: np.ndarray, dirs: np.ndarra
     return (np.linalg.norm(starts - q, axis=1) + hits.distance_mm).reshape(n, m)
 
 
+def _spiral(local: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """(n, m, 3): the cone's directions ``local`` (m, 3) about +z turned about each normal (the first: the normal)."""
+    a1, a2 = tangent_frames(normals)
+    return local[None, :, 0:1] * a1[:, None] + local[None, :, 1:2] * a2[:, None] + local[None, :, 2:3] * normals[:, None]
+
+
 def _angles_deg(dirs: np.ndarray, normals: np.ndarray) -> np.ndarray:
     return np.degrees(np.arccos(np.clip(np.einsum("nmk,nk->nm", dirs, normals), -1.0, 1.0)))
 
@@ -159,6 +171,11 @@ def accuracy_floor(scene: Scene, sensor, points: np.ndarray, normals: np.ndarray
                    refine: int = 5, starts: int = 3, chunk_rays: int = 1 << 20) -> AccuracyFloor:
     """The accuracy floor of surface points among the scene's obstacles (equations 5 and 6).
 
+    A point whose normal is free beyond the sensor's best stand-off takes both
+    floors from its normal, with no search, where the sensor meets condition (7)
+    of section 5 (as the NRCC sensor does); the others are searched over the
+    cone's directions.
+
     Parameters
     ----------
     scene : Scene
@@ -200,12 +217,23 @@ def accuracy_floor(scene: Scene, sensor, points: np.ndarray, normals: np.ndarray
     if starts < 1:
         raise PlanningError(f"accuracy_floor: starts: expected >= 1, got {starts}")
     per = max(1, chunk_rays // (local.shape[0] + 18 * refine * starts))
-    for lo in range(0, n, per):
-        sl = slice(lo, min(n, lo + per))
+    # section 5, (7): a point whose normal is free beyond the best stand-off has both floors there
+    search = np.arange(n)
+    if n and normal_attains_floor(sensor, table):
+        th0 = np.zeros((n, 1))  # the normal, at no angle
+        h0 = np.concatenate([_free_ranges(rays, scene, sensor, p[lo:lo + chunk_rays], nrm[lo:lo + chunk_rays, None, :])
+                             for lo in range(0, n, chunk_rays)])
+        settled = h0[:, 0] > sensor.best_standoff_mm
+        if settled.any():
+            sigma[settled], dist[settled], _, _ = line_floor(sensor, table, th0[settled], h0[settled])
+            theta[settled], best_dir[settled] = th0[settled, 0], nrm[settled]
+        search = np.flatnonzero(~settled)
+    for lo in range(0, search.size, per):
+        sl = search[lo:lo + per]
         q, nn = p[sl], nrm[sl]
-        a1, a2 = tangent_frames(nn)
-        dirs = local[None, :, 0:1] * a1[:, None] + local[None, :, 1:2] * a2[:, None] + local[None, :, 2:3] * nn[:, None]
+        dirs = _spiral(local, nn)
         th = _angles_deg(dirs, nn)
+        th[:, 0] = 0.0  # the normal (the first direction), at no angle whatever the rounding of n . n
         h = _free_ranges(rays, scene, sensor, q, dirs)
         s, e, bs, bd = line_floor(sensor, table, th, h)
         rows = np.arange(q.shape[0])

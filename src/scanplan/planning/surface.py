@@ -27,12 +27,15 @@ The strategy is that of Prieto et al. (1999), sections 4.2 and 4.3:
    accuracy floor (the least sigma any free sight line gives them,
    :mod:`scanplan.planning.floor`), stations are laid on each such patch, in
    round ``j`` one per piece of the patch cut into ``2^j`` (across the laser
-   line or along the travel, whichever way the floor changes more), each line's
+   line or along the travel, whichever way the floor changes more; across the
+   line where it changes the same both ways), each line's
    targets taken from its piece alone; the stations that measure some
    cells best are kept where they lower the region's mean sigma. A line that
    must see a deep wall from one pose sees its shallow part at a steeper angle
    than needed; half the line can be seen from a gentler one;
-8. what still fails is reported as uv regions with a reason.
+8. every cell takes the best variance any of the face's scanning moves gives it
+   (a move laid for one region measures the cells of another that it reaches);
+   what still fails is reported as uv regions with a reason.
 """
 
 from __future__ import annotations
@@ -591,6 +594,16 @@ def plan_face(face, sensor: Sensor, options: PlanOptions, reach: Reach | None = 
         best_vp[cells] = np.where(acc.best_vp >= 0, acc.best_vp + offset, -1)
         dropped += n_dropped
 
+    if all_vps:
+        # a scanning move measures every cell of the face it reaches, whichever region it was laid for
+        poses = np.array([vp.pose for vp in all_vps])
+        ranges = np.array([vp.scan_offsets_mm for vp in all_vps], dtype=float)
+        whole = scan_accuracy(sensor, poses, viewpoint_frames(poses)[:, :, 0], bitmap.points, bitmap.normals,
+                              scan_ranges=ranges, visible=visible)
+        better = whole.best_var < best_var
+        best_var[better], best_vp[better] = whole.best_var[better], whole.best_vp[better]
+        open_var = np.minimum(open_var, whole.open_var)
+
     reason = _classify(sensor, options, bitmap, best_var, reach, open_var=open_var, scene=scene, hidden=hidden_all,
                        goal_met=goal_met)
     uncovered = _uncovered_regions(face.id, bitmap, reason)
@@ -626,7 +639,8 @@ def _floor_sigma(sensor: Sensor, scene, bitmap: FaceBitmap) -> np.ndarray:
 def _floor_axis(s: np.ndarray, tau: np.ndarray, floor: np.ndarray) -> np.ndarray:
     """The coordinate (``s`` along the laser line or ``tau`` along the travel, mm) along which the floor changes more.
 
-    Judged by the difference of the floor's mean between the two halves of each."""
+    Judged by the difference of the floor's mean between the two halves of each; ``s`` where they are
+    equal, as where the floor is the same over the patch (every cell's normal free: the sensor's optimum)."""
     def spread(x):
         lower = x <= np.median(x)
         if lower.all() or not lower.any():
