@@ -110,12 +110,6 @@ def _free_ranges(rays, scene: Scene, sensor, points: np.ndarray, dirs: np.ndarra
     return (np.linalg.norm(starts - q, axis=1) + hits.distance_mm).reshape(n, m)
 
 
-def _spiral(local: np.ndarray, normals: np.ndarray) -> np.ndarray:
-    """(n, m, 3): the cone's directions ``local`` (m, 3) about +z turned about each normal (the first: the normal)."""
-    a1, a2 = tangent_frames(normals)
-    return local[None, :, 0:1] * a1[:, None] + local[None, :, 1:2] * a2[:, None] + local[None, :, 2:3] * normals[:, None]
-
-
 def _angles_deg(dirs: np.ndarray, normals: np.ndarray) -> np.ndarray:
     return np.degrees(np.arccos(np.clip(np.einsum("nmk,nk->nm", dirs, normals), -1.0, 1.0)))
 
@@ -231,7 +225,8 @@ def accuracy_floor(scene: Scene, sensor, points: np.ndarray, normals: np.ndarray
     for lo in range(0, search.size, per):
         sl = search[lo:lo + per]
         q, nn = p[sl], nrm[sl]
-        dirs = _spiral(local, nn)
+        a1, a2 = tangent_frames(nn)
+        dirs = local[None, :, 0:1] * a1[:, None] + local[None, :, 1:2] * a2[:, None] + local[None, :, 2:3] * nn[:, None]
         th = _angles_deg(dirs, nn)
         th[:, 0] = 0.0  # the normal (the first direction), at no angle whatever the rounding of n . n
         h = _free_ranges(rays, scene, sensor, q, dirs)
