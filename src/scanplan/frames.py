@@ -20,6 +20,8 @@ __all__ = [
     "viewpoint_frames",
     "frame_from_axes",
     "poses_from_frames",
+    "tangent_frames",
+    "tilted_directions",
 ]
 
 _SINGULAR = 1e-12
@@ -185,3 +187,42 @@ def rigid_motion(matrix, what: str) -> np.ndarray:
     if not np.allclose(rot.T @ rot, np.eye(3), atol=1e-6) or np.linalg.det(rot) <= 0 or not np.allclose(m[3], [0, 0, 0, 1]):
         raise GeometryError(f"{what}: expected a rigid motion (orthonormal rotation, det +1, last row 0 0 0 1)")
     return m
+
+
+def tangent_frames(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit tangents ``(a1, a2)`` per normal, with ``(a1, a2, n)`` right-handed.
+
+    Parameters
+    ----------
+    normals : (n, 3) float
+        Unit normals.
+
+    Returns
+    -------
+    a1, a2 : (n, 3) float
+    """
+    helper = np.where(np.abs(normals[:, :1]) < 0.9, np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]))
+    a1 = np.cross(normals, helper)
+    a1 /= np.linalg.norm(a1, axis=1, keepdims=True)
+    return a1, np.cross(normals, a1)
+
+
+def tilted_directions(normals: np.ndarray, tilt_rad: float, count: int = 8) -> list[np.ndarray]:
+    """The normals, then ``count`` unit directions tilted from them by ``tilt_rad`` at equal azimuths.
+
+    Parameters
+    ----------
+    normals : (n, 3) float
+        Unit normals.
+    tilt_rad : float, radians
+    count : int
+        Azimuths, from ``a1`` of :func:`tangent_frames` towards ``a2``.
+
+    Returns
+    -------
+    list of ``count + 1`` (n, 3) float
+    """
+    a1, a2 = tangent_frames(normals)
+    ring = [np.cos(tilt_rad) * normals + np.sin(tilt_rad) * (np.cos(a) * a1 + np.sin(a) * a2)
+            for a in np.linspace(0.0, 2.0 * np.pi, count, endpoint=False)]
+    return [normals] + ring

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from scanplan.errors import PlanningError
+from scanplan.frames import tangent_frames
 from scanplan.formulations.accuracy_floor import (
     cone_half_angle_deg,
     incidence_table,
@@ -26,7 +27,7 @@ from scanplan.formulations.accuracy_floor import (
 from scanplan.visibility.scene import Scene
 from scanplan.visibility.sightlines import sight_segments, sightlines
 
-__all__ = ["AccuracyFloor", "tangent_frames", "cone_directions", "accuracy_floor"]
+__all__ = ["AccuracyFloor", "cone_directions", "accuracy_floor"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -57,24 +58,6 @@ class AccuracyFloor:
     def reachable(self) -> np.ndarray:
         """(n,) bool: some free sight line within the incidence limits."""
         return np.isfinite(self.sigma_mm)
-
-
-def tangent_frames(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Two unit tangents ``(a1, a2)`` per normal, with ``(a1, a2, n)`` right-handed.
-
-    Parameters
-    ----------
-    normals : (n, 3) float
-        Unit normals.
-
-    Returns
-    -------
-    a1, a2 : (n, 3) float
-    """
-    helper = np.where(np.abs(normals[:, :1]) < 0.9, np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]))
-    a1 = np.cross(normals, helper)
-    a1 /= np.linalg.norm(a1, axis=1, keepdims=True)
-    return a1, np.cross(normals, a1)
 
 
 def cone_directions(count: int, half_angle_deg: float) -> tuple[np.ndarray, float]:

@@ -25,6 +25,7 @@ import numpy as np
 
 from scanplan.errors import PlanningError
 from scanplan.formulations.occlusion_cuts import FreeReport, free_viewpoint
+from scanplan.frames import tilted_directions
 from scanplan.geometry.nurbs import surface_derivatives
 from scanplan.visibility.scene import Scene
 from scanplan.visibility.sightlines import blocked_points, sight_segments, sightlines
@@ -197,13 +198,7 @@ def hidden_cells(scene: Scene, sensor, points: np.ndarray, normals: np.ndarray) 
         return np.zeros(0, dtype=bool)
     if normals.shape != points.shape:
         raise PlanningError(f"hidden_cells: normals: expected {points.shape}, got {normals.shape}")
-    helper = np.where(np.abs(normals[:, :1]) < 0.9, np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]))
-    a1 = np.cross(normals, helper)
-    a1 /= np.linalg.norm(a1, axis=1, keepdims=True)
-    a2 = np.cross(normals, a1)
-    tilt = np.radians(min(sensor.alpha_max_deg, sensor.beta_max_deg))
-    directions = [normals] + [np.cos(tilt) * normals + np.sin(tilt) * (np.cos(a) * a1 + np.sin(a) * a2)
-                              for a in np.linspace(0.0, 2.0 * np.pi, 8, endpoint=False)]
+    directions = tilted_directions(normals, np.radians(min(sensor.alpha_max_deg, sensor.beta_max_deg)))
     rays = sightlines(scene, "embree")
     seen = np.zeros(points.shape[0], dtype=bool)
     for d in directions:

@@ -50,7 +50,7 @@ from scipy import ndimage
 
 from scanplan.formulations.viewpoint_data import Reach
 from scanplan.formulations.viewpoint_nlp import ViewpointNLP
-from scanplan.frames import viewpoint_frames
+from scanplan.frames import tilted_directions, viewpoint_frames
 from scanplan.geometry.nurbs import surface_derivatives, surface_normals
 from scanplan.planning.bitmap import FaceBitmap, face_bitmap, mask_outlines
 from scanplan.planning.options import PlanOptions
@@ -717,13 +717,7 @@ def _classify(sensor: Sensor, options: PlanOptions, bitmap: FaceBitmap, best_var
     if reach is None or reach.radius_mm == 0 and not np.any(np.isfinite(reach.box_min_mm)):
         reachable[:] = True
     else:
-        helper = np.where(np.abs(nrm[:, :1]) < 0.9, np.array([[1.0, 0, 0]]), np.array([[0, 1.0, 0]]))
-        a1 = np.cross(nrm, helper)
-        a1 /= np.linalg.norm(a1, axis=1, keepdims=True)
-        a2 = np.cross(nrm, a1)
-        tilt = np.radians(min(sensor.alpha_max_deg, sensor.beta_max_deg))
-        dirs = [nrm] + [np.cos(tilt) * nrm + np.sin(tilt) * (np.cos(phi) * a1 + np.sin(phi) * a2) for phi in np.linspace(0, 2 * np.pi, 8, endpoint=False)]
-        for dvec in dirs:
+        for dvec in tilted_directions(nrm, np.radians(min(sensor.alpha_max_deg, sensor.beta_max_deg))):
             for dist in (sensor.standoff_min_mm, d_star, sensor.standoff_max_mm):
                 pos = p + dist * dvec
                 r_ok = np.linalg.norm(pos - reach.center_mm, axis=1) >= reach.radius_mm

@@ -22,6 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from scanplan.errors import PlanningError
+from scanplan.frames import tilted_directions
 from scanplan.visibility.scene import Scene
 from scanplan.visibility.sightlines import sightlines
 
@@ -31,16 +32,11 @@ __all__ = ["inward_faces", "orient_outward", "ORIENTED_ENTITY_TYPES"]
 ORIENTED_ENTITY_TYPES = (510,)
 
 _TILT = np.radians(45.0)
-_AZIMUTHS = np.linspace(0.0, 2.0 * np.pi, 8, endpoint=False)
 
 
 def _blocked_share(rays, points: np.ndarray, normals: np.ndarray, step: float, length: float) -> float:
     """Share of hemisphere rays around ``normals`` from just off ``points`` that meet the part."""
-    helper = np.where(np.abs(normals[:, :1]) < 0.9, np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]))
-    a1 = np.cross(normals, helper)
-    a1 /= np.linalg.norm(a1, axis=1, keepdims=True)
-    a2 = np.cross(normals, a1)
-    directions = [normals] + [np.cos(_TILT) * normals + np.sin(_TILT) * (np.cos(a) * a1 + np.sin(a) * a2) for a in _AZIMUTHS]
+    directions = tilted_directions(normals, _TILT)
     start = points + step * normals
     dirs = np.vstack(directions)
     starts = np.tile(start, (len(directions), 1))
