@@ -22,6 +22,7 @@ from scanplan.cad.part import load_part
 from scanplan.formulations.occlusion_cuts import (
     DetectorClearanceCut,
     escape_direction,
+    escape_directions,
     free_viewpoint,
     separating_plane,
 )
@@ -170,6 +171,37 @@ def test_escape_direction_is_the_least_probed_rotation(plate_scene):
     # no free direction inside a 3 degree cone
     assert escape_direction(plate_scene, q, q + [0.0, 0.0, 190.0], [0.0, 0.0, 1.0],
                             max_incidence_deg=3.0, exclude_tol_mm=0.05) is None
+
+
+def test_escape_directions_probe_many_targets_at_once(plate_scene):
+    # targets under the plate (x from -30 to 8, bottom at z = 100), each seen from straight above: the least
+    # rotation clears the nearer edge, atan((8 - x) / 100) towards +x or atan((x + 30) / 100) towards -x
+    x = np.array([0.0, -10.0, -25.0, -12.5, 5.0])
+    q = np.column_stack([x, np.zeros_like(x), np.zeros_like(x)])
+    normals = np.tile([0.0, 0.0, 1.0], (x.size, 1))
+    sources = q + [0.0, 0.0, 190.0]
+    plus, minus = np.degrees(np.arctan((8.0 - x) / 100.0)), np.degrees(np.arctan((x + 30.0) / 100.0))
+    least = np.minimum(plus, minus)
+    sign = np.where(plus <= minus, 1.0, -1.0)
+    for limit in (15.0, 8.0):  # at 8 degrees the probe's steps (2 degrees) find none for the middle two
+        dirs, deg = escape_directions(plate_scene, q, sources, normals, max_incidence_deg=limit, exclude_tol_mm=0.05)
+        # a free step within the limit exists where the first step past the edge (a multiple of 2) is within it
+        expect = 2.0 * np.ceil(least / 2.0) <= limit
+        np.testing.assert_array_equal(np.isfinite(deg), expect)
+        ok = np.flatnonzero(expect)
+        assert np.all(deg[ok] > least[ok] - 0.01) and np.all(deg[ok] < least[ok] + 2.0 / 64 + 0.01)
+        rad = np.radians(deg[ok])
+        np.testing.assert_allclose(dirs[ok], np.column_stack([sign[ok] * np.sin(rad), np.zeros(ok.size), np.cos(rad)]),
+                                   atol=1e-9)
+        assert np.all(np.isnan(dirs[~expect]))
+        # each target alone gives what the batch gives it
+        for k in range(x.size):
+            one = escape_direction(plate_scene, q[k], sources[k], normals[k], max_incidence_deg=limit,
+                                   exclude_tol_mm=0.05)
+            assert (one is None) == (not expect[k])
+            if one is not None:
+                np.testing.assert_array_equal(one[0], dirs[k])
+                assert one[1] == deg[k]
 
 
 def test_head_cut_moves_the_head_off_a_block(sensor, nlp):

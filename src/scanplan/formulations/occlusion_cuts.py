@@ -42,6 +42,7 @@ from scanplan.visibility.sightlines import ViewCheck, check_view, sight_segments
 __all__ = [
     "DetectorClearanceCut",
     "escape_direction",
+    "escape_directions",
     "sight_cut",
     "separating_plane",
     "head_cut",
@@ -141,73 +142,111 @@ class DetectorClearanceCut:
 # ----------------------------------------------------------------------------- sight cuts
 
 
-def escape_direction(scene: Scene, target: np.ndarray, source: np.ndarray, normal: np.ndarray, *,
-                     max_incidence_deg: float, exclude_tol_mm: float, step_deg: float = 2.0,
-                     azimuths: int = 12, backend: str = "embree") -> tuple[np.ndarray, float] | None:
-    """The least rotation of a blocked sight segment about its target that frees it (equation 2).
+def escape_directions(scene: Scene, targets: np.ndarray, sources: np.ndarray, normals: np.ndarray, *,
+                      max_incidence_deg: float, exclude_tol_mm: float, step_deg: float = 2.0,
+                      azimuths: int = 12, backend: str = "embree") -> tuple[np.ndarray, np.ndarray]:
+    """The least rotation of each of a set of blocked sight segments about its target that frees it (equation 2).
+
+    The segments are probed together: one query of the backend per step of the
+    probe for all of them.
 
     Parameters
     ----------
     scene : Scene
-    target, source : (3,) float, mm
-        The target ``q`` and the sensor point ``S`` (projection centre or detector).
-    normal : (3,) float
-        The target's unit normal.
+    targets : (m, 3) float, mm
+        The targets ``q``.
+    sources : (m, 3) or (3,) float, mm
+        The sensor points ``S`` (projection centre or detector).
+    normals : (m, 3) float
+        The targets' unit normals.
     max_incidence_deg : float, degrees
         Directions farther than this from the normal are not tried.
     exclude_tol_mm : float, mm
     step_deg : float, degrees
         Angular step of the probe.
     azimuths : int
-        Directions tried around the segment.
+        Directions tried around each segment.
     backend : {"embree", "fcl"}
 
     Returns
     -------
-    (direction (3,), angle_deg) or None
-        The freed unit direction from ``q`` and its angle from the blocked one
-        (each azimuth's first free step refined by six bisections); None when no
-        probed direction within the incidence limit is free.
+    directions : (m, 3) float
+        The freed unit directions from ``q``; ``nan`` where no probed direction
+        within the incidence limit is free.
+    angles_deg : (m,) float, degrees
+        Their angles from the blocked ones (each azimuth's first free step refined
+        by six bisections, the least over the azimuths); ``nan`` where none.
     """
-    q = np.asarray(target, dtype=float)
-    d = np.asarray(source, dtype=float) - q
-    length = float(np.linalg.norm(d))
-    u = d / length
-    e1, e2 = _basis(u)
+    q = np.asarray(targets, dtype=float).reshape(-1, 3)
+    m = q.shape[0]
+    found_dir, found_deg = np.full((m, 3), np.nan), np.full(m, np.nan)
+    if m == 0:
+        return found_dir, found_deg
+    nrm = np.broadcast_to(np.asarray(normals, dtype=float), q.shape)
+    d = np.broadcast_to(np.asarray(sources, dtype=float), q.shape) - q
+    length = np.linalg.norm(d, axis=1)
+    u = d / length[:, None]
+    helper = np.eye(3)[np.argmin(np.abs(u), axis=1)]
+    e1 = np.cross(u, helper)
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    e2 = np.cross(u, e1)
     theta = np.radians(np.arange(1, int(90.0 / step_deg) + 1) * step_deg)
     phi = 2 * np.pi * np.arange(azimuths) / azimuths
-    lateral = np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2  # (a, 3)
-    dirs = np.cos(theta)[None, :, None] * u + np.sin(theta)[None, :, None] * lateral[:, None, :]  # (a, j, 3)
-    valid = dirs @ np.asarray(normal, dtype=float) >= math.cos(math.radians(max_incidence_deg))
+    lateral = np.cos(phi)[None, :, None] * e1[:, None, :] + np.sin(phi)[None, :, None] * e2[:, None, :]  # (m, a, 3)
+    dirs = (np.cos(theta)[None, None, :, None] * u[:, None, None, :]
+            + np.sin(theta)[None, None, :, None] * lateral[:, :, None, :])  # (m, a, j, 3)
     sight = sightlines(scene, backend)
     cos_limit = math.cos(math.radians(max_incidence_deg))
-    nrm = np.asarray(normal, dtype=float)
 
-    def free(directions: np.ndarray) -> np.ndarray:
-        flat = directions.reshape(-1, 3)
-        starts, ends = sight_segments(q + length * flat, np.broadcast_to(q, flat.shape), exclude_tol_mm)
-        return (~sight.blocked(starts, ends)).reshape(directions.shape[:-1]) & (directions @ nrm >= cos_limit)
+    def free(owner: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        """(r,) whether each direction (r, 3) from target ``owner`` (r,) is free and within the limit."""
+        starts, ends = sight_segments(q[owner] + length[owner, None] * directions, q[owner], exclude_tol_mm)
+        inside = np.einsum("rk,rk->r", directions, nrm[owner]) >= cos_limit
+        return ~sight.blocked(starts, ends) & inside
 
-    ok = free(dirs) & valid
-    rows = np.flatnonzero(ok.any(axis=1))
-    if rows.size == 0:
-        return None
+    shape = dirs.shape[:3]
+    ok = free(np.repeat(np.arange(m), shape[1] * shape[2]), dirs.reshape(-1, 3)).reshape(shape)
+    tgt, az = np.nonzero(ok.any(axis=2))  # by target, then azimuth
+    if tgt.size == 0:
+        return found_dir, found_deg
     # bisect each azimuth's first free angle against the angle before it (blocked, or 0)
-    first = ok[rows].argmax(axis=1)
+    first = ok[tgt, az].argmax(axis=1)
     hi = theta[first]
     lo = np.where(first > 0, theta[np.maximum(first - 1, 0)], 0.0)
-    lateral = lateral[rows]
-
-    def direction(angle: np.ndarray) -> np.ndarray:
-        return np.cos(angle)[:, None] * u + np.sin(angle)[:, None] * lateral
-
+    lat, ut = lateral[tgt, az], u[tgt]
     for _ in range(6):
         mid = 0.5 * (lo + hi)
-        good = free(direction(mid))
+        good = free(tgt, np.cos(mid)[:, None] * ut + np.sin(mid)[:, None] * lat)
         hi = np.where(good, mid, hi)
         lo = np.where(good, lo, mid)
-    a = int(np.argmin(hi))
-    return math.cos(hi[a]) * u + math.sin(hi[a]) * lateral[a], float(np.degrees(hi[a]))
+    # per target, the least angle (the first azimuth among equal ones: the sort is stable)
+    by = np.lexsort((hi, tgt))
+    pick = by[np.r_[True, tgt[by][1:] != tgt[by][:-1]]]
+    found_dir[tgt[pick]] = np.cos(hi[pick])[:, None] * ut[pick] + np.sin(hi[pick])[:, None] * lat[pick]
+    found_deg[tgt[pick]] = np.degrees(hi[pick])
+    return found_dir, found_deg
+
+
+def escape_direction(scene: Scene, target: np.ndarray, source: np.ndarray, normal: np.ndarray, *,
+                     max_incidence_deg: float, exclude_tol_mm: float, step_deg: float = 2.0,
+                     azimuths: int = 12, backend: str = "embree") -> tuple[np.ndarray, float] | None:
+    """The least rotation of one blocked sight segment about its target that frees it (equation 2).
+
+    :func:`escape_directions` for one target ``q`` (3,), sensor point ``S`` (3,)
+    and normal (3,).
+
+    Returns
+    -------
+    (direction (3,), angle_deg) or None
+        None when no probed direction within the incidence limit is free.
+    """
+    dirs, deg = escape_directions(scene, np.asarray(target, dtype=float)[None, :], source,
+                                  np.asarray(normal, dtype=float)[None, :], max_incidence_deg=max_incidence_deg,
+                                  exclude_tol_mm=exclude_tol_mm, step_deg=step_deg, azimuths=azimuths,
+                                  backend=backend)
+    if not np.isfinite(deg[0]):
+        return None
+    return dirs[0], float(deg[0])
 
 
 def sight_cut(scene: Scene, target_index: int, target: np.ndarray, source: np.ndarray, direction: np.ndarray,
@@ -369,16 +408,14 @@ def derive_cuts(scene: Scene, sensor, pose: np.ndarray, targets: np.ndarray, nor
         offset = np.asarray(sensor.detector_offset_mm, dtype=float)
         sources.append((check.detector_blocked, centre + frame @ offset, offset))
     for blocked, source, offset in sources:
-        escapes = {}
-        for k in np.flatnonzero(blocked):
-            found = escape_direction(scene, targets[k], source, normals[k], max_incidence_deg=limit,
-                                     exclude_tol_mm=tol, backend=probe_backend)
-            if found is None:
-                hopeless[k] = True
-            else:
-                escapes[int(k)] = found[0]
-        for k in _spread(np.array(sorted(escapes), dtype=int), max_per_round):
-            cuts.append(sight_cut(scene, int(k), targets[k], source, escapes[int(k)], margin_mm,
+        which = np.flatnonzero(blocked)
+        escapes, angles = escape_directions(scene, targets[which], source, normals[which], max_incidence_deg=limit,
+                                            exclude_tol_mm=tol, backend=probe_backend)
+        freed = np.isfinite(angles)
+        hopeless[which[~freed]] = True
+        for j in _spread(np.flatnonzero(freed), max_per_round):
+            k = int(which[j])
+            cuts.append(sight_cut(scene, k, targets[k], source, escapes[j], margin_mm,
                                   exclude_tol_mm=tol, detector_offset_mm=offset))
     if check.head_collision:
         contacts = scene.head_contacts(sensor, pose, inflate_mm=0.0)
