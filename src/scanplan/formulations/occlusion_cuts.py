@@ -56,10 +56,10 @@ _CUBE = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)],
 
 
 def _basis(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Two unit vectors completing the unit ``u`` to an orthonormal basis."""
-    helper = np.eye(3)[int(np.argmin(np.abs(u)))]
+    """Two unit vectors completing each unit ``u`` (..., 3) to an orthonormal basis (the axis least along ``u`` crossed in)."""
+    helper = np.eye(3)[np.argmin(np.abs(u), axis=-1)]
     e1 = np.cross(u, helper)
-    e1 /= np.linalg.norm(e1)
+    e1 /= np.linalg.norm(e1, axis=-1, keepdims=True)
     return e1, np.cross(u, e1)
 
 
@@ -186,10 +186,7 @@ def escape_directions(scene: Scene, targets: np.ndarray, sources: np.ndarray, no
     d = np.broadcast_to(np.asarray(sources, dtype=float), q.shape) - q
     length = np.linalg.norm(d, axis=1)
     u = d / length[:, None]
-    helper = np.eye(3)[np.argmin(np.abs(u), axis=1)]
-    e1 = np.cross(u, helper)
-    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
-    e2 = np.cross(u, e1)
+    e1, e2 = _basis(u)
     theta = np.radians(np.arange(1, int(90.0 / step_deg) + 1) * step_deg)
     phi = 2 * np.pi * np.arange(azimuths) / azimuths
     lateral = np.cos(phi)[None, :, None] * e1[:, None, :] + np.sin(phi)[None, :, None] * e2[:, None, :]  # (m, a, 3)
