@@ -8,7 +8,7 @@ import pytest
 
 from scanplan.cad.part import load_part
 from scanplan.comparison import carry_out, compare
-from scanplan.evaluation import model_index
+from scanplan.model_distance import model_index
 from scanplan.planning.options import PlanOptions
 from scanplan.planning.part import plan_part
 from scanplan.sensor import load_sensor

@@ -9,7 +9,7 @@ import pytest
 
 from scanplan.cad.part import Part
 from scanplan.errors import PlanFileError
-from scanplan.plan import Plan, read_plan
+from scanplan.plan import read_plan
 from scanplan.planning.options import PlanOptions
 from scanplan.planning.part import plan_part
 from scanplan.sensor import load_sensor

@@ -15,7 +15,7 @@ from scipy.spatial.transform import Rotation
 
 from scanplan.cad.part import load_part
 from scanplan.errors import GeometryError
-from scanplan.evaluation import model_index
+from scanplan.model_distance import model_index
 from scanplan.frames import frame_from_axes, poses_from_frames
 from scanplan.registration import pose_difference, register, rotation_vector_matrix
 from scanplan.sensor import load_sensor

@@ -32,8 +32,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from scanplan.errors import ScanplanError
-from scanplan.evaluation import (Evaluation, EvaluationOptions, ModelIndex, best_view_points, coverage, evaluate,
-                                 model_index, select_points)
+from scanplan.evaluation import Evaluation, EvaluationOptions, best_view_points, coverage, evaluate, select_points
+from scanplan.model_distance import ModelIndex, model_index
 
 __all__ = ["PlanOutcome", "Comparison", "carry_out", "compare"]
 

@@ -7,7 +7,7 @@ cloud-to-part transform, every iteration
 1. moves a fixed subset of the cloud's points into the part frame,
    ``q_i = A p_i``;
 2. finds each ``q_i``'s nearest point ``c_i`` on the exact trimmed faces and
-   the surface normal ``n_i`` there (:func:`scanplan.evaluation.project_points`:
+   the surface normal ``n_i`` there (:func:`scanplan.model_distance.project_points`:
    seeded from dense samples, refined by Newton's method on the NURBS);
 3. rejects pairs whose nearest point lies on a trim boundary (there the
    tangent plane is not the local model) and pairs farther than
@@ -142,7 +142,7 @@ def register(
     part_mesh : PartMesh, optional
         Tessellation of the part in its own frame (made when neither it nor ``index`` is given).
     index : ModelIndex, optional
-        Samples of the part in its own frame (:func:`scanplan.evaluation.model_index`).
+        Samples of the part in its own frame (:func:`scanplan.model_distance.model_index`).
     max_points : int
         Size of the random subset of the cloud used in every iteration.
     max_iter : int
@@ -162,7 +162,7 @@ def register(
     ScanplanError
         Fewer than 6 usable pairs (the cloud is not near the part from the initial pose).
     """
-    from scanplan.evaluation import model_index, project_points
+    from scanplan.model_distance import model_index, project_points
 
     pts = cloud.points_mm if isinstance(cloud, PointCloud) else np.asarray(cloud, dtype=float)
     if pts.ndim != 2 or pts.shape[1] != 3 or pts.shape[0] < 6 or not np.all(np.isfinite(pts)):
