@@ -25,8 +25,14 @@ def polygon_signed_area(loop: np.ndarray) -> float:
 def points_in_loops(uv: np.ndarray, loops: tuple[np.ndarray, ...]) -> np.ndarray:
     """Even-odd point-in-polygon test of points against a set of closed loops.
 
-    A point is inside when a ray from it crosses the loop edges an odd number of
-    times, counted over all loops together (so holes subtract).
+    A point is inside when a ray from it towards +u crosses the loop edges an
+    odd number of times, counted over all loops together (so holes subtract).
+    An edge from ``a`` to ``b`` meets the horizontal line through ``(u, v)``
+    when ``min(a_v, b_v) <= v < max(a_v, b_v)``, at
+    ``x = a_u + (v - a_v) / (b_v - a_v) (b_u - a_u)``, and is crossed when
+    ``u < x``. With the points sorted by ``v``, the points an edge meets are
+    one run of them, so the work grows with the number of (edge, point) pairs
+    that meet rather than with edges times points.
 
     Parameters
     ----------
@@ -38,22 +44,31 @@ def points_in_loops(uv: np.ndarray, loops: tuple[np.ndarray, ...]) -> np.ndarray
     (m,) bool
     """
     uv = np.asarray(uv, dtype=float).reshape(-1, 2)
-    inside = np.zeros(uv.shape[0], dtype=bool)
-    u = uv[:, 0:1]
-    v = uv[:, 1:2]
-    for loop in loops:
-        a = loop
-        b = np.roll(loop, -1, axis=0)
-        # edges (a -> b) crossing the horizontal line through each point, to its right
-        for start in range(0, a.shape[0], 4096):
-            ea, eb = a[start : start + 4096], b[start : start + 4096]
-            cond = (ea[None, :, 1] > v) != (eb[None, :, 1] > v)
-            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # only where ``cond`` is False
-                t = (v - ea[None, :, 1]) / (eb[None, :, 1] - ea[None, :, 1])
-                x_cross = ea[None, :, 0] + t * (eb[None, :, 0] - ea[None, :, 0])
-            crossings = np.count_nonzero(cond & (u < x_cross), axis=1)
-            inside ^= (crossings % 2).astype(bool)
-    return inside
+    m = uv.shape[0]
+    if m == 0 or not loops:
+        return np.zeros(m, dtype=bool)
+    a = np.vstack(loops)
+    b = np.vstack([np.roll(loop, -1, axis=0) for loop in loops])
+    order = np.argsort(uv[:, 1], kind="stable")
+    v_sorted = uv[order, 1]
+    start = np.searchsorted(v_sorted, np.minimum(a[:, 1], b[:, 1]), side="left")
+    stop = np.searchsorted(v_sorted, np.maximum(a[:, 1], b[:, 1]), side="left")
+    count = stop - start
+    crossings = np.zeros(m, dtype=np.int64)
+    edges = np.flatnonzero(count > 0)
+    # the (edge, point) pairs, in batches of about 4 million
+    group = (np.cumsum(count[edges]) - 1) // 4_000_000
+    for g in np.unique(group):
+        batch = edges[group == g]
+        n = count[batch]
+        e = np.repeat(batch, n)
+        first = np.repeat(start[batch] - (np.cumsum(n) - n), n)
+        p = order[first + np.arange(e.size)]
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            t = (uv[p, 1] - a[e, 1]) / (b[e, 1] - a[e, 1])
+            x_cross = a[e, 0] + t * (b[e, 0] - a[e, 0])
+        crossings += np.bincount(p[uv[p, 0] < x_cross], minlength=m)
+    return (crossings % 2).astype(bool)
 
 
 @dataclass(frozen=True, eq=False)
