@@ -210,3 +210,16 @@ def test_points_on_the_bracket_are_no_farther_than_their_offset():
     mine = proj.face_id == own[hard]
     assert np.mean(mine) > 0.95
     np.testing.assert_allclose(proj.distance_mm[mine], offset[hard][mine], atol=1e-9)
+
+
+@pytest.mark.parametrize("k", [1, 8, 64])
+def test_distances_to_a_plane_for_any_number_of_seeds(k):
+    """Over a plane the distance is |z| (analytic), with one seed or with so many that no face can
+    have been missed (the completeness search then has nothing to do)."""
+    plate = z_plane_face(1, size=(100.0, 100.0), z=0.0, origin=(0.0, 0.0))
+    index = model_index([plate], grid_mesh([plate], (10, 10)), spacing_mm=1.0)
+    rng = np.random.default_rng(k)
+    pts = np.column_stack([rng.uniform(5, 95, (300, 2)), rng.uniform(-0.5, 0.5, 300)])
+    proj = project_points(index, pts, k=k)
+    np.testing.assert_allclose(proj.distance_mm, np.abs(pts[:, 2]), atol=1e-9)
+    np.testing.assert_allclose(proj.closest_mm, pts * [1, 1, 0], atol=1e-9)

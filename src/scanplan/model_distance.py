@@ -473,6 +473,8 @@ def _uncovered_candidates(index: ModelIndex, pts: np.ndarray, upper: np.ndarray,
         dist.append(d[r, c])
         more = d[:, -1] <= reach[todo] if kk < kept.size else np.zeros(todo.size, dtype=bool)
         todo, k = todo[more], 4 * kk
+    if not who:
+        return none
     who, sample, dist = np.concatenate(who), np.concatenate(sample), np.concatenate(dist)
     key = who * len(index.faces) + index.face_index[sample]
     at = np.minimum(np.searchsorted(tried, key), max(tried.size - 1, 0))
