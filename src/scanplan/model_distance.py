@@ -330,6 +330,24 @@ class Projection:
     on_boundary: np.ndarray
 
 
+def _least_per_owner(owner: np.ndarray, dist: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """The least ``dist`` of each of ``m`` owners (m,) and the row holding it (m,), the last on ties, -1 for none."""
+    best = np.full(m, np.inf)
+    np.minimum.at(best, owner, dist)
+    win = np.flatnonzero(dist == best[owner])
+    pick = np.full(m, -1, dtype=np.int64)
+    pick[owner[win]] = win
+    return best, pick
+
+
+def _least_per_key(key: np.ndarray, value: np.ndarray) -> np.ndarray:
+    """The rows holding the least ``value`` of each distinct ``key``, in ascending order of key."""
+    order = np.lexsort((value, key))
+    first = np.ones(order.size, dtype=bool)
+    first[1:] = key[order][1:] != key[order][:-1]
+    return order[first]
+
+
 def _segment_newton(surface, a, b, pts, t, iterations: int = 12):
     """Closest points on ``S(a + t (b - a))``, ``t in [0, 1]``, by Newton's method (module docstring)."""
     from scanplan.geometry.nurbs import surface_derivatives
@@ -382,11 +400,7 @@ def _boundary_nearest(index: ModelIndex, face: int, pts: np.ndarray, k: int = 4)
     owner, cand_seg, cand_t = owner[first], cand_seg[first], cand_t[first]
     surface = index.faces[face].surface
     _, q, xyz, dist = _segment_newton(surface, index.seg_a[cand_seg], index.seg_b[cand_seg], pts[owner], cand_t)
-    best = np.full(m, np.inf)
-    np.minimum.at(best, owner, dist)
-    win = np.flatnonzero(dist == best[owner])
-    pick = np.full(m, -1)
-    pick[owner[win]] = win
+    best, pick = _least_per_owner(owner, dist, m)
     return q[pick], xyz[pick], best
 
 
@@ -482,10 +496,7 @@ def _uncovered_candidates(index: ModelIndex, pts: np.ndarray, upper: np.ndarray,
     if not np.any(new):
         return none
     who, sample, dist, key = who[new], sample[new], dist[new], key[new]
-    order = np.lexsort((dist, key))
-    first = np.ones(order.size, dtype=bool)
-    first[1:] = key[order][1:] != key[order][:-1]
-    pick = order[first]
+    pick = _least_per_key(key, dist)
     return who[pick], index.face_index[sample[pick]], index.uv[sample[pick]]
 
 
@@ -530,11 +541,8 @@ def project_points(index: ModelIndex, points: np.ndarray, k: int = 8) -> Project
         seed_uv = np.concatenate([seed_uv, index.seg_a[seg] + t * (index.seg_b[seg] - index.seg_a[seg])])
         seed_d = np.concatenate([seed_d, np.asarray(d_b).ravel()])
     # one candidate per (point, face), seeded by that face's nearest sample
-    order = np.lexsort((seed_d, cand_face, owner))
-    owner, cand_face, seed_uv = owner[order], cand_face[order], seed_uv[order]
-    first = np.ones(owner.size, dtype=bool)
-    first[1:] = (owner[1:] != owner[:-1]) | (cand_face[1:] != cand_face[:-1])
-    owner, cand_face, seed_uv = owner[first], cand_face[first], seed_uv[first]
+    rows = _least_per_key(owner.astype(np.int64) * len(index.faces) + cand_face, seed_d)
+    owner, cand_face, seed_uv = owner[rows], cand_face[rows], seed_uv[rows]
     dist, uv, xyz, boundary = _candidate_distances(index, pts, owner, cand_face, seed_uv, np.full(m, np.inf))
     upper = np.full(m, np.inf)
     np.minimum.at(upper, owner, dist)
@@ -543,11 +551,7 @@ def project_points(index: ModelIndex, points: np.ndarray, k: int = 8) -> Project
         more = _candidate_distances(index, pts, *extra, upper)
         owner, cand_face = np.concatenate([owner, extra[0]]), np.concatenate([cand_face, extra[1]])
         dist, uv, xyz, boundary = (np.concatenate([a, b]) for a, b in zip((dist, uv, xyz, boundary), more))
-    best = np.full(m, np.inf)
-    np.minimum.at(best, owner, dist)
-    win = np.flatnonzero(dist == best[owner])
-    pick = np.zeros(m, dtype=np.int64)
-    pick[owner[win]] = win
+    best, pick = _least_per_owner(owner, dist, m)
     face_i = cand_face[pick]
     normal = np.full((m, 3), np.nan)
     for f in np.unique(face_i):
