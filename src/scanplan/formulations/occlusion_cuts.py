@@ -389,9 +389,8 @@ def derive_cuts(scene: Scene, sensor, pose: np.ndarray, targets: np.ndarray, nor
     -------
     cuts : list of Cut
     hopeless : (k,) bool
-        Blocked targets with no free sight line within the incidence limits at
-        the current distance (no direction of equation 2 is free): no cut is
-        derived for them.
+        Blocked targets with no free sight line at the current distance among
+        the directions of equation 2: no cut is derived for them.
     """
     tol = scene.exclude_tol_mm if exclude_tol_mm is None else float(exclude_tol_mm)
     pose = np.asarray(pose, dtype=float)
@@ -446,9 +445,9 @@ class FreeReport:
     blocked : (j,) int
         Targets still not seen (laser or detector segment blocked).
     hidden : (h,) int
-        Those of ``blocked`` that no sight line within the incidence limits
-        reaches at the returned distance (the probe of equation 2 finds none):
-        occluded whatever the pose.
+        Those of ``blocked`` that no probed sight line reaches at the returned
+        distance (equation 2 finds none within ``max(alpha_max, beta_max)`` of
+        the normal).
     settled : bool
         No head collision and every blocked target is hidden: the best the
         scene allows. ``free`` implies ``settled``.
@@ -680,7 +679,7 @@ class _Visit:
 
     @property
     def blind(self) -> bool:
-        """Every target is hidden: no pose within the incidence limits sees any of them."""
+        """Every target is hidden (equation 2 frees none of them)."""
         return bool(np.all(self.hidden))
 
     @property

@@ -13,8 +13,9 @@ tessellation and the objects around it), the face planner
    detector's return ray, for a sensor with a detector offset) reaches it from the
    pose slid along the travel axis into the cell's laser plane (:func:`cells_visible`);
 4. calls a failing cell ``occluded`` when some viewpoint would measure it but for
-   the scene, or when no sight line within the incidence limits reaches it at
-   all (:func:`hidden_cells`).
+   the scene, or when none of the sight lines :func:`hidden_cells` tries reaches
+   it (``formulations/occlusion_cuts.md``, sections 7a and 8: the lines keep to a
+   narrower cone than the incidence limits allow).
 """
 
 from __future__ import annotations
@@ -184,11 +185,12 @@ def cells_visible(scene: Scene, sensor, face_id: int, poses: np.ndarray, points:
 
 
 def hidden_cells(scene: Scene, sensor, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
-    """Cells no sight line within the incidence limits reaches (module docstring, step 4).
+    """Cells none of a few sight lines reaches (module docstring, step 4).
 
     From each cell, segments to the near and far ends of the depth of field and
-    its best stand-off along the normal and along eight directions tilted by the
-    incidence limit are cast with Embree; a cell is hidden when every one is blocked.
+    its best stand-off along the normal and along eight directions tilted by
+    ``min(alpha_max, beta_max)`` are cast with Embree; a cell is hidden when every
+    one is blocked.
 
     Returns
     -------

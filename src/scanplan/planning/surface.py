@@ -423,7 +423,7 @@ def plan_face(face, sensor: Sensor, options: PlanOptions, reach: Reach | None = 
         from scanplan.planning import occlusion
 
         visible = partial(occlusion.cells_visible, scene, sensor, face.id)
-        # cells no sight line within the incidence limits reaches: no pass is laid for them
+        # cells none of the normal and eight tilted sight lines reaches: no pass is laid for them
         hidden_all = occlusion.hidden_cells(scene, sensor, bitmap.points, bitmap.normals)
     floor_sigma = _floor_sigma(sensor, scene, bitmap) if options.polish_rounds else None
     stations: dict[bytes, tuple] = {}  # a station's solved viewpoint, by its targets (rounds revisit stations)
@@ -695,7 +695,8 @@ def _classify(sensor: Sensor, options: PlanOptions, bitmap: FaceBitmap, best_var
     In this order: ``out_of_reach`` (no pose within the incidence limits and the
     depth of field lies outside the reach sphere); ``occluded`` (with a scene: a
     viewpoint of the plan would measure it to specification but for the scene, or
-    no sight line within the incidence limits reaches it); ``accuracy_unreachable``
+    none of the sight lines of :func:`scanplan.planning.occlusion.hidden_cells`
+    reaches it); ``accuracy_unreachable``
     (measured, or the sensor's floor, above the specification, in a region that
     did not reach its coverage goal); ``not_covered`` (digitizable, left out once
     its region met the goal, ``goal_met``).
