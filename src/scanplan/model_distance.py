@@ -28,8 +28,12 @@ trimmed faces. It is found in four steps:
    sub-triangle). With ``D`` the distance found in steps 1-3, a face can hold
    a nearer point only if one of its samples lies within ``D + r_F`` of
    ``P``; every such face not yet tried goes through steps 2 and 3 seeded by
-   that sample. Where the ``k``-th nearest sample is farther than
-   ``D + max r_F`` there is none, and nothing more is searched.
+   that sample. The search runs on a thinned copy of the samples (one per
+   face and cube of half the spacing, so that a densely sampled face does
+   not fill the nearest ones), with ``r_F`` grown by the farthest any sample
+   of ``F`` lies from a kept one. Where the ``k``-th nearest sample is
+   farther than ``D + max r_F`` no face was missed, and nothing more is
+   searched.
 
 Where two faces meet, the point's distance is that to the nearer face, so a
 point beyond one face's trim gets its distance to the neighbouring face when
