@@ -89,7 +89,7 @@ def part_lines(count: int, rng: np.random.Generator) -> list[tuple[np.ndarray, n
         if not face.domain.contains(uv)[0]:
             continue
         ders = surface_derivatives(face.surface, uv[:, 0], uv[:, 1], 1)
-        p0, su, sv = ders[0, 0, 0], ders[0, 1, 0], ders[0, 0, 1]
+        p0, su = ders[0, 0, 0], ders[0, 1, 0]
         n0 = surface_normals(face.surface, uv[:, 0], uv[:, 1])[0]
         if not np.all(np.isfinite(n0)) or np.linalg.norm(su) < 1e-9:
             continue

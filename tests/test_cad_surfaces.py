@@ -143,7 +143,7 @@ def _box_around(uv: np.ndarray, bounds) -> list[float]:
     box = []
     for axis in range(2):
         lo, hi = float(uv[:, axis].min()), float(uv[:, axis].max())
-        b_lo, b_hi = bounds[2 * axis], bounds[2 * axis + 1]
+        b_hi = bounds[2 * axis + 1]
         step = 1e-6 * max(1.0, abs(lo), abs(hi))
         if hi - lo < step:
             hi, lo = (hi + step, lo) if hi + step <= b_hi else (hi, lo - step)
