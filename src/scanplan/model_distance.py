@@ -482,14 +482,22 @@ def _uncovered_candidates(index: ModelIndex, pts: np.ndarray, upper: np.ndarray,
     k = 32
     while todo.size:
         kk = min(k, kept.size)
-        d, near = tree.query(pts[todo], k=kk, distance_upper_bound=float(reach[todo].max()))
-        d, near = np.asarray(d).reshape(todo.size, kk), np.asarray(near).reshape(todo.size, kk)
-        near = np.minimum(near, kept.size - 1)
-        r, c = np.nonzero(d <= upper[todo, None] + kept_cover[near])
-        who.append(todo[r])
-        sample.append(kept[near[r, c]])
-        dist.append(d[r, c])
-        more = d[:, -1] <= reach[todo] if kk < kept.size else np.zeros(todo.size, dtype=bool)
+        more = np.zeros(todo.size, dtype=bool)
+        step = max(1, 2_000_000 // kk)  # points per query: at most about 2 million (point, sample) rows
+        for at in range(0, todo.size, step):
+            rows = todo[at:at + step]
+            d, near = tree.query(pts[rows], k=kk, distance_upper_bound=float(reach[rows].max()))
+            d, near = np.asarray(d).reshape(rows.size, kk), np.asarray(near).reshape(rows.size, kk)
+            near = np.minimum(near, kept.size - 1)
+            r, c = np.nonzero(d <= upper[rows, None] + kept_cover[near])
+            # per point and face the nearest thinned sample only
+            key_rc = rows[r] * len(index.faces) + index.face_index[kept[near[r, c]]]
+            pick = _least_per_key(key_rc, d[r, c])
+            who.append(rows[r[pick]])
+            sample.append(kept[near[r[pick], c[pick]]])
+            dist.append(d[r[pick], c[pick]])
+            if kk < kept.size:
+                more[at:at + step] = d[:, -1] <= reach[rows]
         todo, k = todo[more], 4 * kk
     if not who:
         return none
