@@ -344,6 +344,11 @@ def _least_per_owner(owner: np.ndarray, dist: np.ndarray, m: int) -> tuple[np.nd
     return best, pick
 
 
+def _pair_key(index: ModelIndex, point: np.ndarray, face: np.ndarray) -> np.ndarray:
+    """One integer per (point, face) pair, ascending with the point, then the face."""
+    return np.asarray(point, dtype=np.int64) * len(index.faces) + face
+
+
 def _least_per_key(key: np.ndarray, value: np.ndarray) -> np.ndarray:
     """The rows holding the least ``value`` of each distinct ``key``, in ascending order of key."""
     order = np.lexsort((value, key))
@@ -476,7 +481,7 @@ def _uncovered_candidates(index: ModelIndex, pts: np.ndarray, upper: np.ndarray,
         return none
     reach = upper + cover.max()
     todo = np.flatnonzero(np.isfinite(reach) & (kth_mm <= reach))
-    tried = owner.astype(np.int64) * len(index.faces) + cand_face  # ascending: pairs sorted by point, then face
+    tried = _pair_key(index, owner, cand_face)  # ascending: the pairs are sorted by point, then face
     who, sample, dist = [], [], []
     kept_cover = cover[index.face_index[kept]]
     k = 32
@@ -491,8 +496,7 @@ def _uncovered_candidates(index: ModelIndex, pts: np.ndarray, upper: np.ndarray,
             near = np.minimum(near, kept.size - 1)
             r, c = np.nonzero(d <= upper[rows, None] + kept_cover[near])
             # per point and face the nearest thinned sample only
-            key_rc = rows[r] * len(index.faces) + index.face_index[kept[near[r, c]]]
-            pick = _least_per_key(key_rc, d[r, c])
+            pick = _least_per_key(_pair_key(index, rows[r], index.face_index[kept[near[r, c]]]), d[r, c])
             who.append(rows[r[pick]])
             sample.append(kept[near[r[pick], c[pick]]])
             dist.append(d[r[pick], c[pick]])
@@ -502,7 +506,7 @@ def _uncovered_candidates(index: ModelIndex, pts: np.ndarray, upper: np.ndarray,
     if not who:
         return none
     who, sample, dist = np.concatenate(who), np.concatenate(sample), np.concatenate(dist)
-    key = who * len(index.faces) + index.face_index[sample]
+    key = _pair_key(index, who, index.face_index[sample])
     at = np.minimum(np.searchsorted(tried, key), max(tried.size - 1, 0))
     new = tried[at] != key if tried.size else np.ones(key.size, dtype=bool)
     if not np.any(new):
@@ -553,11 +557,10 @@ def project_points(index: ModelIndex, points: np.ndarray, k: int = 8) -> Project
         seed_uv = np.concatenate([seed_uv, index.seg_a[seg] + t * (index.seg_b[seg] - index.seg_a[seg])])
         seed_d = np.concatenate([seed_d, np.asarray(d_b).ravel()])
     # one candidate per (point, face), seeded by that face's nearest sample
-    rows = _least_per_key(owner.astype(np.int64) * len(index.faces) + cand_face, seed_d)
+    rows = _least_per_key(_pair_key(index, owner, cand_face), seed_d)
     owner, cand_face, seed_uv = owner[rows], cand_face[rows], seed_uv[rows]
     dist, uv, xyz, boundary = _candidate_distances(index, pts, owner, cand_face, seed_uv, np.full(m, np.inf))
-    upper = np.full(m, np.inf)
-    np.minimum.at(upper, owner, dist)
+    upper, _ = _least_per_owner(owner, dist, m)
     extra = _uncovered_candidates(index, pts, upper, d_s[:, -1], owner, cand_face)
     if extra[0].size:
         more = _candidate_distances(index, pts, *extra, upper)
