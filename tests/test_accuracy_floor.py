@@ -10,8 +10,9 @@ import trimesh
 from scipy.optimize import minimize_scalar
 
 from scanplan.formulations.accuracy_floor import cone_half_angle_deg, free_standoff_mm, incidence_table
-from scanplan.planning.floor import accuracy_floor, cone_directions
-from scanplan.sensor import load_sensor
+from scanplan.frames import tangent_frames
+from scanplan.planning.floor import accuracy_floor, cone_directions, floor_pose, laser_plane
+from scanplan.sensor import load_sensor, measure
 from scanplan.visibility.scene import Scene
 
 SENSOR = load_sensor("nrcc")
@@ -165,3 +166,26 @@ def test_normal_attains_floor_holds_for_nrcc_not_for_flat_incidence_laws():
     assert top - fl.spacing_deg < fl.theta_deg[0] <= top
     edge = math.sqrt(2 / math.pi) * fl.sigma_mm[0] * math.cos(math.radians(top))
     assert edge <= fl.distance_mm[0] < edge * 1.001
+
+
+@pytest.mark.parametrize("theta", [0.0, 12.0, 30.0, 38.0, 44.0])
+def test_floor_pose_measures_its_point_along_the_line_with_the_least_variance(theta):
+    rng = np.random.default_rng(int(theta * 10))
+    normal = rng.normal(size=3)
+    normal /= np.linalg.norm(normal)
+    point = rng.uniform(-50.0, 50.0, size=3)
+    a1, a2 = tangent_frames(normal[None])
+    azimuth = rng.uniform(0.0, 2 * math.pi)
+    lateral = math.cos(azimuth) * a1[0] + math.sin(azimuth) * a2[0]
+    u = math.cos(math.radians(theta)) * normal + math.sin(math.radians(theta)) * lateral
+    pose = floor_pose(SENSOR, point, normal, u)
+    m = measure(SENSOR, pose, point[None], normal[None])
+    d_star = SENSOR.best_standoff_mm
+    assert np.allclose(pose[:3], point + d_star * u, atol=1e-9)  # on the line, at the best stand-off
+    assert m.in_view[0] and abs(m.offset_mm[0]) < 1e-9 and abs(m.sweep_deg[0]) < 1e-7  # the fan's central ray
+    assert abs(m.alpha_deg[0]) <= SENSOR.alpha_max_deg + 1e-6 and abs(m.beta_deg[0]) <= SENSOR.beta_max_deg + 1e-6
+    # the roll attains equation (3): a scalar minimiser over the roll as the second method
+    assert m.variance_mm2[0] == pytest.approx(var_d(d_star) + g_reference(theta), rel=1e-4)
+    # and the point lies on the pose's laser plane
+    t, offset = laser_plane(pose)
+    assert t @ point == pytest.approx(offset, abs=1e-9)

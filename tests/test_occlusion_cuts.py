@@ -19,14 +19,17 @@ from scipy.optimize import linprog
 from scipy.spatial.transform import Rotation
 
 from scanplan.cad.part import load_part
+from scanplan.formulations.accuracy_floor import cone_half_angle_deg
 from scanplan.formulations.occlusion_cuts import (
     DetectorClearanceCut,
+    derive_cuts,
     escape_direction,
     escape_directions,
     free_viewpoint,
     separating_plane,
 )
 from scanplan.formulations.viewpoint_nlp import ViewpointNLP
+from scanplan.frames import poses_from_frames, viewpoint_frames
 from scanplan.sensor import Sensor, load_sensor, measure
 from scanplan.visibility import BoxObject, Scene, check_view, sightlines
 
@@ -290,29 +293,57 @@ def test_separating_plane_shift_frees_the_box():
     assert checked > 30
 
 
-def test_targets_no_sight_line_reaches_are_reported_hidden(sensor, nlp):
+def _pocket_rib_scene():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         part = load_part(PARTS / "pocket_rib.igs")
-    scene = Scene.from_part(part, tessellation_tol_mm=0.05)
-    # a vertical line down the pocket's wall y = 40 (facing +y): its lowest points sit 40 mm from the
-    # opposite wall under a 35 mm deep rim
-    targets = np.column_stack([np.full(K, 50.0), np.full(K, 40.0), np.linspace(7, 38, K)])
-    normals = np.tile([0.0, 1.0, 0.0], (K, 1))
-    sol, report = free_viewpoint(nlp, sensor, scene, targets, normals)
-    assert sol.optimal and report.settled and not report.free and not report.head_collision
-    assert set(report.hidden) == set(report.blocked) and 0 in report.hidden
-    seen = np.setdiff1d(np.arange(K), report.blocked)
-    assert seen.size >= K - 4
-    embree = check_view(scene, sensor, sol.pose, targets, backend="embree")
-    assert not embree.blocked[seen].any()
-    # independent: every direction within the incidence cone, on a fine grid, is blocked (FCL)
+    return Scene.from_part(part, tessellation_tol_mm=0.05)
+
+
+def _free_in_cone(scene, sensor, target, normal, reach, n=20000):
+    """Whether any of n random directions within the incidence cone (44.7 degrees) is free at this reach (FCL)."""
     rng = np.random.default_rng(1)
-    cone = math.radians(max(sensor.alpha_max_deg, sensor.beta_max_deg))
-    dirs = rng.normal(size=(4000, 3))
+    dirs = rng.normal(size=(n, 3))
     dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
-    dirs = dirs[dirs @ normals[0] >= math.cos(cone)]
-    for k in report.hidden:
-        reach = np.linalg.norm(sol.pose[:3] - targets[k])
-        starts = targets[k] + scene.exclude_tol_mm * dirs
-        assert sightlines(scene, "fcl").blocked(starts, targets[k] + reach * dirs).all()
+    dirs = dirs[dirs @ normal >= math.cos(math.radians(cone_half_angle_deg(sensor)))]
+    starts = target + scene.exclude_tol_mm * dirs
+    return not sightlines(scene, "fcl").blocked(starts, target + reach * dirs).all()
+
+
+def test_targets_no_sight_line_reaches_are_reported_hidden(sensor, nlp):
+    scene = _pocket_rib_scene()
+    # a vertical line down the pocket's wall x = 20 (facing +x): over it the pocket's far rim (x = 80, z = 40),
+    # and beyond that the rib (x = 95 to 101, up to z = 90) across the whole pocket
+    targets = np.column_stack([np.full(K, 20.0), np.full(K, 60.0), np.linspace(7, 38, K)])
+    normals = np.tile([1.0, 0.0, 0.0], (K, 1))
+    sol, report = free_viewpoint(nlp, sensor, scene, targets, normals)
+    assert sol.optimal and not report.head_collision
+    # independent: the targets no direction of the whole cone leaves free are all reported hidden
+    reach = np.linalg.norm(sol.pose[:3] - targets, axis=1)
+    none_free = [k for k in range(K) if not _free_in_cone(scene, sensor, targets[k], normals[k], reach[k])]
+    assert 0 in none_free and set(none_free) <= set(report.hidden)
+    embree = check_view(scene, sensor, sol.pose, targets, backend="embree")
+    assert embree.blocked[report.hidden].all()
+
+
+def test_escape_probe_searches_the_whole_incidence_cone(sensor):
+    scene = _pocket_rib_scene()
+    # a point low on the pocket's wall y = 40 (facing +y): the rim across (y = 80, z = 40) leaves free
+    # only lines rising at least atan(32 / 40) = 38.7 degrees, beyond 35 but within the 44.7 degree cone
+    target = np.array([[50.0, 40.0, 8.0]])
+    normal = np.array([[0.0, 1.0, 0.0]])
+    # square on, looking along -y: travel t = x, boresight b = -y, s = b x t
+    frame = np.column_stack([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+    pose = poses_from_frames(np.array([[50.0, 40.0 + sensor.best_standoff_mm, 8.0]]), frame[None], sensor.fov_deg)[0]
+    assert np.allclose(viewpoint_frames(pose[None, :6])[0], frame, atol=1e-9)
+    check = check_view(scene, sensor, pose, target)
+    assert check.laser_blocked[0]
+    dirs, deg = escape_directions(scene, target, pose[:3], normal, max_incidence_deg=35.0, exclude_tol_mm=scene.exclude_tol_mm)
+    assert not np.isfinite(deg[0])  # nothing within 35 degrees
+    cuts, hopeless = derive_cuts(scene, sensor, pose, target, normal, check)
+    assert not hopeless[0] and len(cuts) == 1
+    dirs, deg = escape_directions(scene, target, pose[:3], normal, max_incidence_deg=cone_half_angle_deg(sensor),
+                                  exclude_tol_mm=scene.exclude_tol_mm)
+    assert math.degrees(math.atan2(32.0, 40.0)) - 2.0 <= deg[0] <= cone_half_angle_deg(sensor)
+    rise = math.degrees(math.atan2(dirs[0, 2], dirs[0, 1]))
+    assert rise >= math.degrees(math.atan2(32.0, 40.0)) - 1e-6  # clears the rim (analytic)

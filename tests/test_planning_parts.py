@@ -132,6 +132,27 @@ def test_predicted_sigma_is_the_models_and_never_below_its_floor(planned):
         assert p["max_sigma_mm"] <= np.sqrt(paper_variance(240.0, 35.0, 35.0)) + 1e-9
 
 
+def test_a_wall_seen_only_beyond_35_degrees_is_measured_from_its_free_lines():
+    """pocket_rib's wall y = 40 (facing +y) under the rim across the pocket (y = 80, z = 40): its cells below
+    z = 11 are seen only along lines rising atan(29 / 40) = 36 degrees or more, which keep both incidence
+    limits only with the laser plane turned diagonally (a roll). The planner's quick test (lines up to 35
+    degrees) calls them all hidden; the floor stations (formulations/occlusion_cuts.md 7a) measure them."""
+    from scanplan.geometry.nurbs import surface_normals
+    from scanplan.planning.occlusion import hidden_cells
+    from scanplan.visibility.scene import Scene
+
+    part = load("pocket_rib.igs")
+    plan = plan_part(part, SENSOR, PlanOptions(), faces=[101])
+    face = next(f for f in part.faces if f.id == 101)
+    uv, pts = face.sample(2000, seed=3)
+    nrm = surface_normals(face.surface, uv[:, 0], uv[:, 1])
+    assert np.allclose(nrm, [0.0, 1.0, 0.0], atol=1e-9) and np.allclose(pts[:, 1], 40.0, atol=1e-6)
+    low = (pts[:, 2] < 11.0) & (pts[:, 0] > 30.0) & (pts[:, 0] < 70.0)  # away from the pocket's ends
+    assert hidden_cells(Scene.from_part(part), SENSOR, pts[low], nrm[low]).all()
+    var = recompute(json.loads(plan.to_json()), pts[low], nrm[low], RayCheck(part, (), 0.02))
+    assert np.isfinite(var).mean() >= 0.9
+
+
 def test_plan_file_is_valid_and_reads_back_equal(planned, tmp_path):
     _, d, plan = planned
     path = tmp_path / "again.json"

@@ -25,6 +25,7 @@ from typing import ClassVar
 import numpy as np
 
 from scanplan.errors import PlanningError
+from scanplan.formulations.accuracy_floor import cone_half_angle_deg
 from scanplan.formulations.viewpoint_data import (
     Cut,
     HalfSpaceCut,
@@ -394,7 +395,7 @@ def derive_cuts(scene: Scene, sensor, pose: np.ndarray, targets: np.ndarray, nor
     """
     tol = scene.exclude_tol_mm if exclude_tol_mm is None else float(exclude_tol_mm)
     pose = np.asarray(pose, dtype=float)
-    limit = max(sensor.alpha_max_deg, sensor.beta_max_deg)
+    limit = cone_half_angle_deg(sensor)  # beyond it no roll keeps both incidence limits
     frame = viewpoint_frames(pose[None, :6])[0]
     centre = pose[:3]
     cuts: list[Cut] = []
@@ -446,8 +447,8 @@ class FreeReport:
         Targets still not seen (laser or detector segment blocked).
     hidden : (h,) int
         Those of ``blocked`` that no probed sight line reaches at the returned
-        distance (equation 2 finds none within ``max(alpha_max, beta_max)`` of
-        the normal).
+        distance (equation 2 finds none within the cone of
+        ``accuracy_floor.cone_half_angle_deg`` about the normal).
     settled : bool
         No head collision and every blocked target is hidden: the best the
         scene allows. ``free`` implies ``settled``.
@@ -531,6 +532,7 @@ def free_viewpoint(
     tilt_step_deg: float = 5.0,
     fallback_rounds: int = 2,
     fallback_share: float = 0.0,
+    held: Sequence[Cut] = (),
 ) -> tuple[Solution, FreeReport]:
     """Solve a viewpoint, then cut it free of occlusions and head collisions (``occlusion_cuts.md``, section 7).
 
@@ -565,6 +567,9 @@ def free_viewpoint(
         the targets is blocked but not hidden (or the head collides); 0 runs it for
         any such target. A planner that lays further passes where cells stay
         unseen can keep a line that sees most of its targets.
+    held : sequence of Cut
+        Cuts every solve keeps, the first included (section 7, held cuts); the
+        report's cuts leave them out.
 
     Returns
     -------
@@ -588,7 +593,7 @@ def free_viewpoint(
     def solve(cuts, start):
         nonlocal solves
         solves += 1
-        return nlp.solve(pts, nrm, reach=reach, init=start, cuts=cuts)
+        return nlp.solve(pts, nrm, reach=reach, init=start, cuts=[*held, *cuts])
 
     def visit(sol, cuts) -> _Visit:
         chk = check_view(scene, sensor, sol.pose, pts, exclude_tol_mm=tol, backend=backend)

@@ -4,8 +4,10 @@ For each point, sight lines over the cone of admissible angles from its normal
 are cast against the scene (the part and the objects around it) with Embree;
 the floor is the least sigma and the least expected distance to the surface over
 the free ones (``formulations/accuracy_floor.md``, equations 5 and 6, section 5
-for the directions). No plan is built from it: it is the yardstick a plan, or a
-comparison of two plans, is read against.
+for the directions). It is the yardstick a plan, or a comparison of two plans,
+is read against; the face planner also starts a station from the free line that
+attains it where no pose of its passes sees a cell (:func:`floor_pose`,
+``formulations/occlusion_cuts.md`` section 7a).
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from scanplan.errors import PlanningError
-from scanplan.frames import tangent_frames
+from scanplan.frames import poses_from_frames, tangent_frames, viewpoint_frames
 from scanplan.formulations.accuracy_floor import (
     cone_half_angle_deg,
     incidence_table,
@@ -24,10 +26,11 @@ from scanplan.formulations.accuracy_floor import (
     line_values,
     normal_attains_floor,
 )
+from scanplan.sensor import measure
 from scanplan.visibility.scene import Scene
 from scanplan.visibility.sightlines import sight_segments, sightlines
 
-__all__ = ["AccuracyFloor", "cone_directions", "accuracy_floor"]
+__all__ = ["AccuracyFloor", "cone_directions", "accuracy_floor", "floor_pose", "laser_plane", "seen_on_plane"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -229,3 +232,62 @@ def accuracy_floor(scene: Scene, sensor, points: np.ndarray, normals: np.ndarray
         theta[sl] = np.where(ok, t_d, np.nan)
         best_dir[sl] = np.where(ok[:, None], u_d, np.nan)
     return AccuracyFloor(sigma, dist, theta, best_dir, math.degrees(step))
+
+
+def floor_pose(sensor, point: np.ndarray, normal: np.ndarray, direction: np.ndarray, table=None) -> np.ndarray:
+    """The pose that measures a point along a given sight line with the least incidence variance.
+
+    The projection centre sits on the line at the sensor's best stand-off, the
+    ray at the centre of the fan (the boresight ``b = -u``), and the travel axis
+    is turned about the ray by the roll ``chi`` that attains ``g(theta)``
+    (``formulations/accuracy_floor.md``, equations 1 to 3): with ``m`` the unit
+    part of the normal across the ray, ``t = sin(chi) m + cos(chi) (b x m)``, so
+    that ``nu_beta = n.t = sin(theta) sin(chi)`` and ``|nu_alpha| = sin(theta) cos(chi)``.
+
+    Parameters
+    ----------
+    sensor : Sensor
+    point, normal : (3,) float
+        The point (mm) and its unit normal.
+    direction : (3,) float
+        Unit sight line from the point towards the sensor, within the cone of section 5.
+    table : IncidenceTable, optional
+        ``incidence_table(sensor)``, made here when not given.
+
+    Returns
+    -------
+    (7,) float
+        ``x, y, z`` mm, ``phi, theta, psi, gamma`` degrees.
+    """
+    p, n, u = (np.asarray(a, dtype=float).reshape(3) for a in (point, normal, direction))
+    u = u / np.linalg.norm(u)
+    table = table or incidence_table(sensor)
+    b = -u
+    across = n - np.dot(n, b) * b
+    size = float(np.linalg.norm(across))
+    theta = math.degrees(math.acos(float(np.clip(np.dot(n, u), -1.0, 1.0))))
+    # along the normal any roll will do
+    across = tangent_frames(b[None])[0][0] if size < 1e-12 else across / size
+    chi = math.radians(float(np.interp(theta, table.theta_deg, table.chi_deg)))
+    t = math.sin(chi) * across + math.cos(chi) * np.cross(b, across)
+    frame = np.column_stack([t, np.cross(b, t), b])
+    d = float(np.clip(sensor.best_standoff_mm, sensor.standoff_min_mm, sensor.standoff_max_mm))
+    return poses_from_frames((p + d * u)[None], frame[None], sensor.fov_deg)[0]
+
+
+def laser_plane(pose: np.ndarray) -> tuple[np.ndarray, float]:
+    """The travel axis ``t`` (3,) of a pose and the offset ``t.c`` of its laser plane ``{p : t.p = t.c}``."""
+    pose = np.asarray(pose, dtype=float)
+    t = viewpoint_frames(pose[None, :6])[0][:, 0]
+    return t, float(t @ pose[:3])
+
+
+def seen_on_plane(sensor, pose: np.ndarray, points: np.ndarray, normals: np.ndarray, half_width_mm: float) -> np.ndarray:
+    """(n,) which points a pose measures on its laser plane, sight lines left out.
+
+    A point counts when it lies within ``half_width_mm`` of the plane, inside
+    the fan and the depth of field, and within both incidence limits
+    (``viewpoint_nlp.md`` equations 3 to 7).
+    """
+    m = measure(sensor, np.asarray(pose, dtype=float), points, normals, plane_tol_mm=float(half_width_mm))
+    return m.in_view & (np.abs(m.alpha_deg) <= sensor.alpha_max_deg) & (np.abs(m.beta_deg) <= sensor.beta_max_deg)

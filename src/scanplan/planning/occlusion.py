@@ -14,8 +14,8 @@ tessellation and the objects around it), the face planner
    pose slid along the travel axis into the cell's laser plane (:func:`cells_visible`);
 4. calls a failing cell ``occluded`` when some viewpoint would measure it but for
    the scene, or when none of the sight lines :func:`hidden_cells` tries reaches
-   it (``formulations/occlusion_cuts.md``, sections 7a and 8: the lines keep to a
-   narrower cone than the incidence limits allow).
+   it and the accuracy floor finds no free line either
+   (``formulations/occlusion_cuts.md``, sections 7a and 8).
 """
 
 from __future__ import annotations
@@ -62,7 +62,7 @@ def _tangents(surface, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def place_station(nlp, sensor, scene: Scene, surface, uv: np.ndarray, targets: np.ndarray, normals: np.ndarray,
                   reach, *, cut_rounds: int, clearance_mm: float, tilt_step_deg: float = 10.0,
-                  fallback_share: float = 0.25) -> StationResult:
+                  fallback_share: float = 0.25, init: np.ndarray | None = None, held=()) -> StationResult:
     """Place one station's viewpoint and free it of the scene (module docstring, step 1).
 
     Parameters
@@ -83,6 +83,10 @@ def place_station(nlp, sensor, scene: Scene, surface, uv: np.ndarray, targets: n
         The fallback runs only when more than this share of the targets stays
         blocked (not hidden) after the cut rounds: the cells a kept line misses
         are left to the planner's further passes.
+    init : (7,) float, optional
+        Start of the program (the normal-offset pose by default).
+    held : sequence of Cut
+        Cuts every solve keeps (``formulations/occlusion_cuts.md`` section 7).
 
     Returns
     -------
@@ -96,7 +100,7 @@ def place_station(nlp, sensor, scene: Scene, surface, uv: np.ndarray, targets: n
         tangents = None
     sol, report = free_viewpoint(nlp, sensor, scene, targets, normals, reach, tangents=tangents,
                                  max_rounds=cut_rounds, margin_mm=clearance_mm, tilt_step_deg=tilt_step_deg,
-                                 fallback_share=fallback_share)
+                                 fallback_share=fallback_share, init=init, held=held)
     kept = bool(sol.optimal and not report.head_collision and report.hidden.size < targets.shape[0])
     return StationResult(sol, report, kept)
 

@@ -24,7 +24,8 @@ from scanplan.formulations.viewpoint_data import Reach
 from scanplan.frames import viewpoint_frames
 from scanplan.plan import FaceSummary, Plan, Trajectory, Uncovered, Viewpoint, _opt, _r
 from scanplan.planning.options import PlanOptions
-from scanplan.planning.surface import REASONS, FacePlan, _NLPCache
+from scanplan.planning.surface import FacePlan, _NLPCache
+from scanplan.planning.uncovered import REASONS
 from scanplan.planning.voxels import VoxelModel
 from scanplan.planning.workers import plan_in_workers, plan_one_face, worker_count
 from scanplan.sensor import Sensor

@@ -18,7 +18,8 @@ from scanplan.frames import viewpoint_frames
 from scanplan.planning.bitmap import face_bitmap
 from scanplan.planning.occlusion import cells_visible
 from scanplan.planning.part import FaceResult, PlanViewpoint
-from scanplan.planning.surface import _auto_spacing, _classify, _uncovered_regions, scan_accuracy
+from scanplan.planning.surface import _auto_spacing, scan_accuracy
+from scanplan.planning.uncovered import classify_cells, uncovered_regions
 from scanplan.planning.options import PlanOptions
 from scanplan.sensor import Sensor
 
@@ -64,8 +65,8 @@ def predict_faces(
         visible = None if scene is None else partial(cells_visible, scene, sensor, face.id)
         acc = scan_accuracy(sensor, poses, travel, bitmap.points, bitmap.normals, scan_ranges=ranges, visible=visible)
         var, vp_idx = acc.best_var, acc.best_vp
-        reason = _classify(sensor, options, bitmap, var, reach, open_var=acc.open_var, scene=scene)
-        results.append(FaceResult(face.id, bitmap, var, vp_idx, _uncovered_regions(face.id, bitmap, reason), 1, reason))
+        reason = classify_cells(sensor, options, bitmap, var, reach, open_var=acc.open_var, scene=scene)
+        results.append(FaceResult(face.id, bitmap, var, vp_idx, uncovered_regions(face.id, bitmap, reason), 1, reason))
     return results
 
 

@@ -23,6 +23,10 @@ The strategy is that of Prieto et al. (1999), sections 4.2 and 4.3:
    collisions, cells count only where the laser reaches them, hidden cells get no
    pass, and extra stations are laid on the patches the passes leave
    (:mod:`scanplan.planning.occlusion`, ``formulations/occlusion_cuts.md`` 7a);
+   after polishing (step 7), floor stations: on each patch of cells no viewpoint
+   measures that a free sight line reaches (the accuracy floor's), a station
+   started from the pose on that line, its laser plane turned by the roll the
+   line needs (:func:`scanplan.planning.floor.floor_pose`);
 7. polish: where cells are measured more than ``polish_slack`` above their
    accuracy floor (the least sigma any free sight line gives them,
    :mod:`scanplan.planning.floor`), stations are laid on each such patch, in
@@ -48,21 +52,18 @@ from typing import NamedTuple
 import numpy as np
 from scipy import ndimage
 
+from scanplan.formulations.occlusion_cuts import tilt_cut
 from scanplan.formulations.viewpoint_data import Reach
 from scanplan.formulations.viewpoint_nlp import ViewpointNLP
-from scanplan.frames import tilted_directions, viewpoint_frames
+from scanplan.frames import viewpoint_frames
 from scanplan.geometry.nurbs import surface_derivatives, surface_normals
-from scanplan.planning.bitmap import FaceBitmap, face_bitmap, mask_outlines
+from scanplan.planning.bitmap import FaceBitmap, face_bitmap
 from scanplan.planning.options import PlanOptions
+from scanplan.planning.uncovered import UncoveredRegion, classify_cells, uncovered_regions
 from scanplan.planning.sweep import RegionFrame, band_of, choose_sweep, make_passes, split_by_normals
 from scanplan.sensor import Sensor, measure
 
-__all__ = ["PlannedViewpoint", "UncoveredRegion", "FacePlan", "plan_face", "scan_accuracy", "ScanAccuracy", "REASONS"]
-
-#: Why a region cannot be digitized.
-#: ``not_covered``: digitizable, but left out once the plan met its coverage goal.
-REASONS = ("out_of_reach", "too_steep", "occluded", "accuracy_unreachable", "not_covered")
-
+__all__ = ["PlannedViewpoint", "FacePlan", "plan_face", "scan_accuracy", "ScanAccuracy"]
 
 @dataclass(frozen=True, eq=False)
 class PlannedViewpoint:
@@ -105,29 +106,6 @@ class PlannedViewpoint:
     cut_rounds: int = 0
     tilt_deg: float = 0.0
     objective_free_mm2: float = float("nan")
-
-
-@dataclass(frozen=True, eq=False)
-class UncoveredRegion:
-    """A region of a face that the plan does not digitize to specification.
-
-    Attributes
-    ----------
-    face_id : int
-    reason : str
-        One of :data:`REASONS`.
-    loops_uv : tuple of (k, 2) float
-        Outlines in the face's (u, v): outer boundaries counter-clockwise, holes clockwise.
-    area_mm2 : float
-    share : float
-        Share of the face's area.
-    """
-
-    face_id: int
-    reason: str
-    loops_uv: tuple[np.ndarray, ...]
-    area_mm2: float
-    share: float
 
 
 @dataclass(frozen=True, eq=False)
@@ -425,22 +403,31 @@ def plan_face(face, sensor: Sensor, options: PlanOptions, reach: Reach | None = 
         visible = partial(occlusion.cells_visible, scene, sensor, face.id)
         # cells none of the normal and eight tilted sight lines reaches: no pass is laid for them
         hidden_all = occlusion.hidden_cells(scene, sensor, bitmap.points, bitmap.normals)
-    floor_sigma = _floor_sigma(sensor, scene, bitmap) if options.polish_rounds else None
-    stations: dict[bytes, tuple] = {}  # a station's solved viewpoint, by its targets (rounds revisit stations)
+    # the accuracy floor: polishing's yardstick and, among obstacles, the free lines of step 6's floor stations
+    floor_sigma, floor_line = _floor(sensor, scene, bitmap) if options.polish_rounds or scene is not None else (None, None)
+    stations: dict[bytes, tuple] = {}  # a station's solved viewpoint, by its targets and start (rounds revisit stations)
 
-    def station(cells, pts, frame, band_cells, tau_st, pass_key, si, travel_range):
-        """The viewpoint of one station, or None where it is dropped (solved once per set of targets)."""
+    def station(cells, pts, frame, band_cells, tau_st, pass_key, si, travel_range, init=None, lean=None):
+        """The viewpoint of one station, or None where it is dropped (solved once per set of targets and start).
+
+        ``init`` starts the program (the normal-offset pose by default). A floor station (``init`` given)
+        is also dropped where it sees none of its targets; ``lean`` (a direction and an angle, degrees)
+        holds it tilted so far towards the direction (equation 7 of ``occlusion_cuts.md``), with no fallback."""
         uv_t, p_t = _line_targets(surface, domain, bitmap.uv[cells], pts, frame, band_cells, tau_st, strip, options.n_targets)
         n_t = surface_normals(surface, uv_t[:, 0], uv_t[:, 1])
-        key = p_t.tobytes() + n_t.tobytes()
+        key = p_t.tobytes() + n_t.tobytes() + (b"" if init is None else np.asarray(init, dtype=float).tobytes())
+        key += b"" if lean is None else np.r_[lean[0], lean[1]].tobytes()
         if key not in stations:
             if scene is None:
-                sol = cache.nlp.solve(p_t, n_t, reach=reach)
+                sol = cache.nlp.solve(p_t, n_t, reach=reach, init=init)
                 stations[key] = (sol, sol.optimal, sol.objective, 0, 0.0)
             else:
+                held = {} if lean is None else {"held": [tilt_cut(p_t, lean[0], lean[1], d_star)], "fallback_share": 1.0}
                 placed = occlusion.place_station(cache.nlp, sensor, scene, surface, uv_t, p_t, n_t, reach,
-                                                 cut_rounds=options.cut_rounds, clearance_mm=options.clearance_mm)
-                stations[key] = (placed.solution, placed.kept, placed.report.objective_first_mm2,
+                                                 cut_rounds=options.cut_rounds, clearance_mm=options.clearance_mm,
+                                                 init=init, **held)
+                blind = init is not None and placed.report.blocked.size == p_t.shape[0]
+                stations[key] = (placed.solution, placed.kept and not blind, placed.report.objective_first_mm2,
                                  placed.report.rounds, placed.report.tilt_deg)
         sol, kept, first, rounds, tilt = stations[key]
         if not kept:
@@ -480,6 +467,70 @@ def plan_face(face, sensor: Sensor, options: PlanOptions, reach: Reach | None = 
             fail |= var > spec_var * (1 + 1e-9)
         return fail & ~hidden
 
+    def floor_stations(region, cells, pts, nrm, w, tau, vps, acc):
+        """Stations on the free lines of the cells no viewpoint measures (step 6, floor stations).
+
+        Per patch of such cells that the accuracy floor sees, largest first: the program starts from
+        the pose on the floor's line of the cell nearest the patch's centroid (its roll that of the
+        line's least incidence variance), its targets on that pose's laser plane. The stations that
+        measure cells nothing measured before are kept, round after round."""
+        band = max((vp.pass_key[1] for vp in vps), default=-1)
+        for _round in range(options.gap_rounds):
+            unmeasured = np.ones(cells.size, dtype=bool) if acc is None else ~np.isfinite(acc.best_var)
+            added = []
+            for patch in _patches(bitmap, cells, unmeasured & np.isfinite(floor_sigma[cells]), w)[: options.gap_stations]:
+                centre = np.average(pts[patch], axis=0, weights=w[patch])
+                c = patch[int(np.argmin(np.linalg.norm(pts[patch] - centre, axis=1)))]
+                line_u, n_c = floor_line[cells[c]], nrm[c]
+                init = floor_pose(sensor, pts[c], n_c, line_u, incidence)
+                # the line of targets: where the pose's laser plane cuts the patch, one fan wide about the cell
+                t_pose, offset = laser_plane(init)
+                e_line = np.cross(n_c, t_pose)
+                line = RegionFrame(n_c, e_line / np.linalg.norm(e_line), t_pose, 0.0, np.zeros((0, 3)))
+                along = np.abs((pts[patch] - pts[c]) @ line.e) <= 0.5 * line_len
+                band += 1
+                lo, hi = float(tau[patch].min()), float(tau[patch].max())
+                travel = [lo - 0.5 * strip, hi + 0.5 * strip]
+                vp = station(cells, pts, line, patch[along], offset, (region, band), 0, travel, init=init)
+                if vp is None:
+                    # the targets the pose sees (on a curved patch the line turns beyond the limits), the program
+                    # held leaning as far as the line, less 3 degrees: its pull towards the normal loses the line
+                    seen = patch[along][seen_on_plane(sensor, init, pts[patch[along]], nrm[patch[along]], 0.75 * strip)]
+                    lateral = line_u - (line_u @ n_c) * n_c
+                    if seen.size >= 2 and np.linalg.norm(lateral) > 1e-9:
+                        theta = float(np.degrees(np.arccos(np.clip(line_u @ n_c, -1.0, 1.0))))
+                        lean = (lateral / np.linalg.norm(lateral), max(theta - 3.0, 0.0))
+                        vp = station(cells, pts, line, seen, offset, (region, band), 0, travel, init=init, lean=lean)
+                if vp is not None:
+                    added.append(vp)
+            if not added:
+                break
+            trial, _ = estimate(list(vps) + added, pts, nrm, w, tau)
+            used = set(np.unique(trial.best_vp[trial.best_vp >= len(vps)]).tolist())
+            keep = [a for i, a in enumerate(added) if len(vps) + i in used]
+            if not keep:
+                break
+            trial, trial_vps = estimate(list(vps) + keep, pts, nrm, w, tau)
+            if not np.any(np.isfinite(trial.best_var) & unmeasured):
+                break
+            vps, acc = trial_vps, trial
+        return vps, acc
+
+    if scene is not None:
+        from scanplan.formulations.accuracy_floor import incidence_table
+        from scanplan.planning.floor import floor_pose, laser_plane, seen_on_plane
+
+        incidence = incidence_table(sensor)
+
+    def keep_region(cells, vps, acc, met):
+        """Gather a region's viewpoints and its cells' accuracy into the face's."""
+        goal_met[cells] = met
+        offset = len(all_vps)
+        all_vps.extend(vps)
+        best_var[cells] = acc.best_var
+        open_var[cells] = acc.open_var
+        best_vp[cells] = np.where(acc.best_vp >= 0, acc.best_vp + offset, -1)
+
     for region in range(labels.max() + 1):
         cells = np.flatnonzero(labels == region)
         pts, nrm, w = bitmap.points[cells], bitmap.normals[cells], bitmap.weights[cells]
@@ -487,6 +538,10 @@ def plan_face(face, sensor: Sensor, options: PlanOptions, reach: Reach | None = 
         frame = choose_sweep(pts, nrm, w, strip, options.n_dirs)
         frames.append(frame)
         if np.all(hidden):
+            if scene is not None:  # no pass: the floor stations alone
+                vps, acc = floor_stations(region, cells, pts, nrm, w, pts @ frame.t, [], None)
+                if acc is not None:
+                    keep_region(cells, vps, acc, False)
             continue
         s = pts @ frame.e
         tau = pts @ frame.t
@@ -586,12 +641,9 @@ def plan_face(face, sensor: Sensor, options: PlanOptions, reach: Reach | None = 
                 if trial_share > fail_share + 1e-12 or _mean_sigma(trial.best_var, w, acc.best_var) >= _mean_sigma(acc.best_var, w) * (1 - 1e-3):
                     continue
                 fail_share, vps, acc = trial_share, trial_vps, trial
-        goal_met[cells] = fail_share <= 1 - options.coverage_goal
-        offset = len(all_vps)
-        all_vps.extend(vps)
-        best_var[cells] = acc.best_var
-        open_var[cells] = acc.open_var
-        best_vp[cells] = np.where(acc.best_vp >= 0, acc.best_vp + offset, -1)
+        if scene is not None:
+            vps, acc = floor_stations(region, cells, pts, nrm, w, tau, vps, acc)
+        keep_region(cells, vps, acc, fail_share <= 1 - options.coverage_goal)
         dropped += n_dropped
 
     if all_vps:
@@ -604,9 +656,11 @@ def plan_face(face, sensor: Sensor, options: PlanOptions, reach: Reach | None = 
         best_var[better], best_vp[better] = whole.best_var[better], whole.best_vp[better]
         open_var = np.minimum(open_var, whole.open_var)
 
-    reason = _classify(sensor, options, bitmap, best_var, reach, open_var=open_var, scene=scene, hidden=hidden_all,
+    # occluded for want of a free line: the quick test's hidden cells where the floor finds none either
+    hidden_any = hidden_all & ~np.isfinite(floor_sigma) if scene is not None else hidden_all
+    reason = classify_cells(sensor, options, bitmap, best_var, reach, open_var=open_var, scene=scene, hidden=hidden_any,
                        goal_met=goal_met)
-    uncovered = _uncovered_regions(face.id, bitmap, reason)
+    uncovered = uncovered_regions(face.id, bitmap, reason)
     return FacePlan(
         face_id=face.id,
         viewpoints=tuple(all_vps),
@@ -621,19 +675,21 @@ def plan_face(face, sensor: Sensor, options: PlanOptions, reach: Reach | None = 
     )
 
 
-def _floor_sigma(sensor: Sensor, scene, bitmap: FaceBitmap) -> np.ndarray:
-    """(n,) the accuracy floor's sigma of the bitmap's cells (``formulations/accuracy_floor.md`` (5)).
+def _floor(sensor: Sensor, scene, bitmap: FaceBitmap) -> tuple[np.ndarray, np.ndarray]:
+    """The accuracy floor's sigma (n,) of the bitmap's cells and the sight line (n, 3) attaining it.
 
-    Without a scene nothing is in the way and every cell's floor is the sensor's
-    optimum, at its best stand-off along the normal."""
+    ``formulations/accuracy_floor.md`` (5); ``inf`` and ``nan`` where no line is
+    free. Without a scene nothing is in the way and every cell's floor is the
+    sensor's optimum, at its best stand-off along the normal."""
     if scene is None:
         a2, a1, a0 = sensor.var_d
         d = float(np.clip(sensor.best_standoff_mm, sensor.standoff_min_mm, sensor.standoff_max_mm))
         best = (a2 * d + a1) * d + a0 + sensor.var_alpha[0] + sensor.var_beta[0]
-        return np.full(bitmap.uv.shape[0], float(np.sqrt(best)))
+        return np.full(bitmap.uv.shape[0], float(np.sqrt(best))), bitmap.normals.copy()
     from scanplan.planning.floor import accuracy_floor
 
-    return accuracy_floor(scene, sensor, bitmap.points, bitmap.normals).sigma_mm
+    floor = accuracy_floor(scene, sensor, bitmap.points, bitmap.normals)
+    return floor.sigma_mm, floor.direction
 
 
 def _floor_axis(s: np.ndarray, tau: np.ndarray, floor: np.ndarray) -> np.ndarray:
@@ -685,88 +741,6 @@ def _patches(bitmap: FaceBitmap, cells: np.ndarray, fail: np.ndarray, w: np.ndar
     patches = [np.flatnonzero(fail & (cell_label == lab)) for lab in range(1, count + 1)]
     patches = [p for p in patches if p.size]
     return sorted(patches, key=lambda p: (-float(w[p].sum()), int(p[0])))
-
-
-def _classify(sensor: Sensor, options: PlanOptions, bitmap: FaceBitmap, best_var: np.ndarray, reach: Reach | None,
-              *, open_var: np.ndarray | None = None, scene=None, hidden: np.ndarray | None = None,
-              goal_met: np.ndarray | None = None) -> np.ndarray:
-    """Reason each failing cell cannot be digitized to specification.
-
-    In this order: ``out_of_reach`` (no pose within the incidence limits and the
-    depth of field lies outside the reach sphere); ``occluded`` (with a scene: a
-    viewpoint of the plan would measure it to specification but for the scene, or
-    none of the sight lines of :func:`scanplan.planning.occlusion.hidden_cells`
-    reaches it); ``accuracy_unreachable``
-    (measured, or the sensor's floor, above the specification, in a region that
-    did not reach its coverage goal); ``not_covered`` (digitizable, left out once
-    its region met the goal, ``goal_met``).
-    """
-    n = best_var.size
-    reason = np.full(n, "", dtype=object)
-    spec_var = None if options.accuracy_sigma_mm is None else options.accuracy_sigma_mm**2
-    fail = ~np.isfinite(best_var)
-    if spec_var is not None:
-        fail |= best_var > spec_var * (1 + 1e-9)
-    if not np.any(fail):
-        return reason
-    d_star = float(np.clip(sensor.best_standoff_mm, sensor.standoff_min_mm, sensor.standoff_max_mm))
-    floor = float(sensor.variance_mm2(d_star, 0.0, 0.0))
-    # can the cell be seen at all along a cone of directions within the incidence limits?
-    p = bitmap.points[fail]
-    nrm = bitmap.normals[fail]
-    reachable = np.zeros(p.shape[0], dtype=bool)
-    if reach is None or reach.radius_mm == 0 and not np.any(np.isfinite(reach.box_min_mm)):
-        reachable[:] = True
-    else:
-        for dvec in tilted_directions(nrm, np.radians(min(sensor.alpha_max_deg, sensor.beta_max_deg))):
-            for dist in (sensor.standoff_min_mm, d_star, sensor.standoff_max_mm):
-                pos = p + dist * dvec
-                r_ok = np.linalg.norm(pos - reach.center_mm, axis=1) >= reach.radius_mm
-                b_ok = np.all((pos >= reach.box_min_mm) & (pos <= reach.box_max_mm), axis=1)
-                reachable |= r_ok & b_ok
-    out = np.where(~reachable, "out_of_reach", "")
-    if scene is not None:
-        from scanplan.planning.occlusion import hidden_cells
-
-        would = np.isfinite(open_var[fail]) if open_var is not None else np.zeros(p.shape[0], dtype=bool)
-        if spec_var is not None and open_var is not None:
-            would &= open_var[fail] <= spec_var * (1 + 1e-9)
-        unseen = would  # every cell here fails: blocked where it would otherwise pass
-        if hidden is None:
-            todo = np.flatnonzero((out == "") & ~unseen)
-            none_free = np.zeros(p.shape[0], dtype=bool)
-            none_free[todo] = hidden_cells(scene, sensor, p[todo], nrm[todo])
-        else:
-            none_free = hidden[fail]
-        out = np.where((out == "") & (unseen | none_free), "occluded", out)
-    measured = np.isfinite(best_var[fail])
-    floor_fails = spec_var is not None and floor > spec_var
-    if goal_met is not None and not floor_fails:
-        out = np.where((out == "") & goal_met[fail], "not_covered", out)
-    if spec_var is not None:
-        out = np.where((out == "") & (floor > spec_var), "accuracy_unreachable", out)
-        out = np.where((out == "") & measured, "accuracy_unreachable", out)
-    out = np.where(out == "", "not_covered", out)
-    reason[np.flatnonzero(fail)] = out
-    return reason
-
-
-def _uncovered_regions(face_id: int, bitmap: FaceBitmap, reason: np.ndarray) -> tuple[UncoveredRegion, ...]:
-    total = float(bitmap.weights.sum())
-    regions = []
-    for why in REASONS:
-        sel = reason == why
-        if not np.any(sel):
-            continue
-        grid = bitmap.grid(sel, fill=False)
-        labels, count = ndimage.label(grid)
-        cell_label = labels[bitmap.cells[:, 0], bitmap.cells[:, 1]]
-        for lab in range(1, count + 1):
-            mask = labels == lab
-            area = float(bitmap.weights[cell_label == lab].sum())
-            loops = tuple(mask_outlines(mask, bitmap.u_edges, bitmap.v_edges))
-            regions.append(UncoveredRegion(face_id, why, loops, area, area / total))
-    return tuple(regions)
 
 
 def _auto_spacing(surface, domain) -> float:
