@@ -105,8 +105,8 @@ for fs in plan.faces:
 # `plan.uncovered` lists regions of faces with a reason: `accuracy_unreachable`
 # (measured, but no admissible pose meets the specified sigma),
 # `not_covered` (no viewpoint of the plan measures it), `occluded` (the plan's
-# poses do not see it past the part and the scene, nor do the few sight lines
-# tried from it, its normal and eight lines tilted by the incidence limit), and, where
+# poses do not see it past the part and the scene, or no free sight line within
+# the incidence limits reaches it: the accuracy floor's search finds none), and, where
 # they apply, `too_steep` and `out_of_reach`. Each region carries its outline
 # in the face's parameter plane (`loops_uv`).
 

@@ -59,11 +59,12 @@ from scanplan.frames import viewpoint_frames
 from scanplan.geometry.nurbs import surface_derivatives, surface_normals
 from scanplan.planning.bitmap import FaceBitmap, face_bitmap
 from scanplan.planning.options import PlanOptions
-from scanplan.planning.uncovered import UncoveredRegion, classify_cells, uncovered_regions
 from scanplan.planning.sweep import RegionFrame, band_of, choose_sweep, make_passes, split_by_normals
+from scanplan.planning.uncovered import UncoveredRegion, classify_cells, uncovered_regions
 from scanplan.sensor import Sensor, measure
 
 __all__ = ["PlannedViewpoint", "FacePlan", "plan_face", "scan_accuracy", "ScanAccuracy"]
+
 
 @dataclass(frozen=True, eq=False)
 class PlannedViewpoint:
@@ -398,8 +399,11 @@ def plan_face(face, sensor: Sensor, options: PlanOptions, reach: Reach | None = 
     hidden_all = np.zeros(n, dtype=bool)
     goal_met = np.zeros(n, dtype=bool)  # cells of regions that reached the coverage goal
     if scene is not None:
+        from scanplan.formulations.accuracy_floor import incidence_table
         from scanplan.planning import occlusion
+        from scanplan.planning.floor import floor_pose, laser_plane, seen_on_plane
 
+        incidence = incidence_table(sensor)  # the floor stations' rolls
         visible = partial(occlusion.cells_visible, scene, sensor, face.id)
         # cells none of the normal and eight tilted sight lines reaches: no pass is laid for them
         hidden_all = occlusion.hidden_cells(scene, sensor, bitmap.points, bitmap.normals)
@@ -515,12 +519,6 @@ def plan_face(face, sensor: Sensor, options: PlanOptions, reach: Reach | None = 
                 break
             vps, acc = trial_vps, trial
         return vps, acc
-
-    if scene is not None:
-        from scanplan.formulations.accuracy_floor import incidence_table
-        from scanplan.planning.floor import floor_pose, laser_plane, seen_on_plane
-
-        incidence = incidence_table(sensor)
 
     def keep_region(cells, vps, acc, met):
         """Gather a region's viewpoints and its cells' accuracy into the face's."""
