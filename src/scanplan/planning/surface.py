@@ -471,6 +471,16 @@ def plan_face(face, sensor: Sensor, options: PlanOptions, reach: Reach | None = 
             fail |= var > spec_var * (1 + 1e-9)
         return fail & ~hidden
 
+    def best_somewhere(vps, added, pts, nrm, w, tau):
+        """The region's estimate with those of the added stations that measure some cell best, and the
+        viewpoints; None where none does (or none was added)."""
+        if not added:
+            return None
+        trial, _ = estimate(list(vps) + added, pts, nrm, w, tau)
+        used = set(np.unique(trial.best_vp[trial.best_vp >= len(vps)]).tolist())
+        keep = [a for i, a in enumerate(added) if len(vps) + i in used]
+        return estimate(list(vps) + keep, pts, nrm, w, tau) if keep else None
+
     def floor_stations(region, cells, pts, nrm, w, tau, vps, acc):
         """Stations on the free lines of the cells no viewpoint measures (step 6, floor stations).
 
@@ -507,14 +517,10 @@ def plan_face(face, sensor: Sensor, options: PlanOptions, reach: Reach | None = 
                         vp = station(cells, pts, line, seen, offset, (region, band), 0, travel, init=init, lean=lean)
                 if vp is not None:
                     added.append(vp)
-            if not added:
+            got = best_somewhere(vps, added, pts, nrm, w, tau)
+            if got is None:
                 break
-            trial, _ = estimate(list(vps) + added, pts, nrm, w, tau)
-            used = set(np.unique(trial.best_vp[trial.best_vp >= len(vps)]).tolist())
-            keep = [a for i, a in enumerate(added) if len(vps) + i in used]
-            if not keep:
-                break
-            trial, trial_vps = estimate(list(vps) + keep, pts, nrm, w, tau)
+            trial, trial_vps = got
             if not np.any(np.isfinite(trial.best_var) & unmeasured):
                 break
             vps, acc = trial_vps, trial
@@ -626,15 +632,10 @@ def plan_face(face, sensor: Sensor, options: PlanOptions, reach: Reach | None = 
                                      [lo - 0.5 * strip, hi + 0.5 * strip])
                         if vp is not None:
                             added.append(vp)
-                if not added:
+                got = best_somewhere(vps, added, pts, nrm, w, tau)
+                if got is None:
                     continue
-                trial, trial_vps = estimate(list(vps) + added, pts, nrm, w, tau)
-                # keep the new stations that measure some cell best
-                used = set(np.unique(trial.best_vp[trial.best_vp >= len(vps)]).tolist())
-                keep = [a for i, a in enumerate(added) if len(vps) + i in used]
-                if not keep:
-                    continue
-                trial, trial_vps = estimate(list(vps) + keep, pts, nrm, w, tau)
+                trial, trial_vps = got
                 trial_share = float(w[failing(trial.best_var, hidden)].sum() / w[~hidden].sum())
                 if trial_share > fail_share + 1e-12 or _mean_sigma(trial.best_var, w, acc.best_var) >= _mean_sigma(acc.best_var, w) * (1 - 1e-3):
                     continue
