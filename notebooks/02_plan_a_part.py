@@ -120,9 +120,11 @@ for (face_id, reason), area in sorted(by_face.items()):
 # %% [markdown]
 # The faces that fall short are the concave walls of the semicircular cut-out
 # (faces 45 and 55) and of the round hole (faces 95 to 125; their extents are
-# in the table above). Only the walls of the hole have `occluded` area, and no
-# part of them meets the specification; on the other faces less than 1 % is
-# left.
+# in the table above). Only the walls of the hole have `occluded` area, and at
+# most 6 % of them meets the specification. Much of the rest is `not_covered`:
+# a free sight line reaches it, steeply, through the hole's opening, but no pose
+# of the plan measures it (`formulations/occlusion_cuts.md`, section 8). On the
+# other faces less than 1 % is left.
 # The face with the largest share left below specification, drawn in its
 # parameter plane: the trimmed domain in grey, the uncovered regions coloured
 # by reason.
